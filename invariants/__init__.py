@@ -1,0 +1,1 @@
+"""Tensor invariants of polynomial vector fields by undetermined coefficients, exactly."""

@@ -1,0 +1,219 @@
+"""The Clebsch system in the paper's normal form.
+
+State ``x = (p1, p2, p3, M1, M2, M3)``; parameters ``a = (a1, a2, a3)``. Every
+object is defined once below as exact polynomials over Q[p, M, a]
+(:data:`SYMBOLIC`); :class:`ClebschSystem` specialises them to rational ``a``
+and derives its numpy evaluators from them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from invariants import poly
+
+#: Q[p1, p2, p3, M1, M2, M3, a1, a2, a3]: the objects of the paper, symbolic in a.
+RING = poly.ring(poly.STATE + poly.PARAMS)
+#: Q[p1, p2, p3, M1, M2, M3]: the same objects at fixed rational a.
+STATE_RING = poly.ring(poly.STATE)
+
+DEFAULT_A = ("3/7", "-5/11", "13/17")
+
+
+def _skew(upper: dict[tuple[int, int], poly.Poly], R=RING) -> list[list[poly.Poly]]:
+    """A 6x6 skew matrix from its entries above the diagonal (1-based keys)."""
+    zero = R.from_dict({})
+    m = [[zero for _ in range(6)] for _ in range(6)]
+    for (i, j), v in upper.items():
+        m[i - 1][j - 1] = v
+        m[j - 1][i - 1] = -v
+    return m
+
+
+def _symbolic():
+    p1, p2, p3, M1, M2, M3, a1, a2, a3 = RING.gens()
+    half = poly.rational("1/2")
+
+    X = [
+        a2 * M2 * p3 - a3 * M3 * p2,
+        a3 * M3 * p1 - a1 * M1 * p3,
+        a1 * M1 * p2 - a2 * M2 * p1,
+        (a2 - a3) * (a1 * p2 * p3 + M2 * M3),
+        (a3 - a1) * (a2 * p1 * p3 + M1 * M3),
+        (a1 - a2) * (a3 * p1 * p2 + M1 * M2),
+    ]
+    Y = [
+        p3 * M2 - p2 * M3,
+        p1 * M3 - p3 * M1,
+        p2 * M1 - p1 * M2,
+        (a2 - a3) * p2 * p3,
+        (a3 - a1) * p1 * p3,
+        (a1 - a2) * p1 * p2,
+    ]
+    f1 = p1**2 + p2**2 + p3**2
+    f2 = p1 * M1 + p2 * M2 + p3 * M3
+    f3 = half * (a1 * M1**2 + a2 * M2**2 + a3 * M3**2
+                 - a2 * a3 * p1**2 - a1 * a3 * p2**2 - a1 * a2 * p3**2)
+    f4 = half * (M1**2 + M2**2 + M3**2 + a1 * p1**2 + a2 * p2**2 + a3 * p3**2)
+
+    P1 = _skew({
+        (1, 5): p3, (1, 6): -p2, (2, 4): -p3, (2, 6): p1, (3, 4): p2, (3, 5): -p1,
+        (4, 5): M3, (4, 6): -M2, (5, 6): M1,
+    })
+    P2 = _skew({
+        (1, 2): M3, (1, 3): -M2, (2, 3): M1,
+        (1, 5): -a1 * p3, (1, 6): a1 * p2,
+        (2, 4): a2 * p3, (2, 6): -a2 * p1,
+        (3, 4): -a3 * p2, (3, 5): a3 * p1,
+        (4, 5): -a3 * M3, (4, 6): a2 * M2, (5, 6): -a1 * M1,
+    })
+    one = RING.from_dict({(0,) * 9: 1})
+    return dict(X=X, Y=Y, integrals=[f1, f2, f3, f4],
+                bivectors={1: (P1, one), 2: (P2, one)},
+                casimirs={1: [(f1, one), (f2, one)], 2: [(f2, one), (f3, one)]})
+
+
+@dataclass(frozen=True)
+class Symbolic:
+    """The paper's objects as exact polynomials in (p, M, a).
+
+    ``bivectors[k] = (numerator, denominator)``: ``P_k = numerator / denominator``
+    (the denominator is 1 except for the rational ``P3 = P3hat/f2``, ``P4 = P4hat/f2``);
+    ``casimirs[k]`` lists the Casimirs of ``P_k`` as ``(numerator, denominator)``.
+    """
+
+    X: list
+    Y: list
+    integrals: list
+    bivectors: dict = field(default_factory=dict)
+    casimirs: dict = field(default_factory=dict)
+
+
+SYMBOLIC = Symbolic(**_symbolic())
+
+
+def _parse_a(a: Sequence) -> tuple:
+    if len(a) != 3:
+        raise ValueError(f"a: expected three numbers, got {a!r}")
+    try:
+        return tuple(poly.rational(v) for v in a)
+    except (TypeError, ValueError, ZeroDivisionError) as exc:
+        raise ValueError(f"a: not three finite rationals: {a!r}") from exc
+
+
+class ClebschSystem:
+    """The Clebsch family ``dx/dt = X(a)(x)`` with its commuting field ``Y``.
+
+    ``a`` may be ints, Fractions, rational strings (``"3/7"``) or floats (taken at
+    their exact binary value). All numeric methods take ``x`` of shape ``(..., 6)``.
+    """
+
+    dim = 6
+    names = poly.STATE
+    integral_names = ("f1", "f2", "f3", "f4")
+
+    def __init__(self, a: Sequence = DEFAULT_A):
+        self.a_exact = _parse_a(a)
+        self.a = np.array([float(poly.to_fraction(v)) for v in self.a_exact])
+        self._values = dict(zip(poly.PARAMS, self.a_exact))
+
+    def __repr__(self) -> str:
+        return f"ClebschSystem(a=({', '.join(str(v) for v in self.a_exact)}))"
+
+    # exact objects at this a -------------------------------------------------------
+    def exact(self, obj):
+        """Specialise a symbolic object (nested lists of polynomials over RING) to
+        this ``a``, as polynomials over STATE_RING."""
+        return poly.project_all(obj, STATE_RING, self._values)
+
+    @cached_property
+    def exact_X(self):
+        return self.exact(SYMBOLIC.X)
+
+    @cached_property
+    def exact_Y(self):
+        return self.exact(SYMBOLIC.Y)
+
+    @cached_property
+    def exact_integrals(self):
+        return self.exact(SYMBOLIC.integrals)
+
+    def exact_bivector(self, k: int):
+        num, den = self._bivector_entry(k)
+        return self.exact(num), self.exact(den)
+
+    def exact_casimirs(self, k: int):
+        self._bivector_entry(k)
+        return [(self.exact(n), self.exact(d)) for n, d in SYMBOLIC.casimirs[k]]
+
+    @staticmethod
+    def _bivector_entry(k: int):
+        if k not in SYMBOLIC.bivectors:
+            raise ValueError(f"k: no bivector P{k}; known: {sorted(SYMBOLIC.bivectors)}")
+        return SYMBOLIC.bivectors[k]
+
+    # numpy evaluators (derived from the exact objects) -------------------------------
+    @cached_property
+    def _eval(self):
+        return {
+            "X": poly.evaluator(self.exact_X, 6),
+            "Y": poly.evaluator(self.exact_Y, 6),
+            "DX": poly.evaluator(poly.jacobian(self.exact_X, 6), 6),
+            "DY": poly.evaluator(poly.jacobian(self.exact_Y, 6), 6),
+            "integrals": poly.evaluator(self.exact_integrals, 6),
+        }
+
+    def _bivector_eval(self, k: int):
+        key = f"P{k}"
+        if key not in self._eval:
+            num, den = self.exact_bivector(k)
+            self._eval[key] = (poly.evaluator(num, 6), poly.evaluator(den, 6))
+        return self._eval[key]
+
+    def _casimir_eval(self, k: int):
+        key = f"C{k}"
+        if key not in self._eval:
+            cas = self.exact_casimirs(k)
+            self._eval[key] = (poly.evaluator([n for n, _ in cas], 6),
+                               poly.evaluator([d for _, d in cas], 6))
+        return self._eval[key]
+
+    def X(self, x):
+        return self._eval["X"](x)
+
+    def Y(self, x):
+        return self._eval["Y"](x)
+
+    def DX(self, x):
+        """Jacobian ``d X_i / d x_k``, shape ``(..., 6, 6)``."""
+        return self._eval["DX"](x)
+
+    def DY(self, x):
+        return self._eval["DY"](x)
+
+    def integrals(self, x):
+        """``(f1, f2, f3, f4)`` on the last axis."""
+        return self._eval["integrals"](x)
+
+    def bivector(self, k: int, x):
+        """The 6x6 matrix ``P_k^{ij}(x)``, shape ``(..., 6, 6)``."""
+        num, den = self._bivector_eval(k)
+        return num(x) / den(x)[..., None, None]
+
+    def casimirs(self, k: int, x):
+        """The Casimirs ``(C1^(k), C2^(k))`` of ``P_k`` on the last axis."""
+        num, den = self._casimir_eval(k)
+        return num(x) / den(x)
+
+    # the Hamiltonian structure used by the splittings ---------------------------------
+    @property
+    def kirchhoff_coefficients(self):
+        """``(A, B, sign)`` with ``X = sign * (Kirchhoff flow of
+        1/2 sum(A_i M_i^2 + B_i p_i^2))``: here ``A = a``, ``B_i = -a_j a_k``,
+        ``sign = -1`` (the paper's ``X`` is the time reverse of Kirchhoff's flow)."""
+        a1, a2, a3 = self.a
+        return self.a.copy(), -np.array([a2 * a3, a1 * a3, a1 * a2]), -1.0

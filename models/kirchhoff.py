@@ -1,0 +1,192 @@
+"""A rigid body in an ideal fluid with diagonal kinetic energy (Kirchhoff's equations).
+
+``H = 1/2 sum(M_i^2 / J_i + p_i^2 / m_i)`` with ``J_i`` body plus added inertia and
+``m_i`` body plus added mass; body-frame equations
+
+    dM/dt = M x w + p x v,   dp/dt = p x w,   w = dH/dM,  v = dH/dp.
+
+The field is written once, symbolic in the coefficients ``A_i = 1/J_i``,
+``B_i = 1/m_i`` (:data:`SYMBOLIC_FIELD`). Clebsch's case and the map to the paper's
+normal form follow ``CONVENTIONS.md`` sec. 2.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from invariants import poly
+from models.clebsch import ClebschSystem
+
+COEFFS = ("A1", "A2", "A3", "B1", "B2", "B3")
+RING = poly.ring(poly.STATE + COEFFS)
+STATE_RING = poly.ring(poly.STATE)
+
+
+def _cross(u, v):
+    return [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
+
+
+def _symbolic():
+    p1, p2, p3, M1, M2, M3, A1, A2, A3, B1, B2, B3 = RING.gens()
+    p, M = [p1, p2, p3], [M1, M2, M3]
+    w = [A1 * M1, A2 * M2, A3 * M3]
+    v = [B1 * p1, B2 * p2, B3 * p3]
+    dM = [a + b for a, b in zip(_cross(M, w), _cross(p, v))]
+    dp = _cross(p, w)
+    half = poly.rational("1/2")
+    energy = half * (A1 * M1**2 + A2 * M2**2 + A3 * M3**2 + B1 * p1**2 + B2 * p2**2 + B3 * p3**2)
+    return dp + dM, [p1**2 + p2**2 + p3**2, p1 * M1 + p2 * M2 + p3 * M3, energy]
+
+
+#: Kirchhoff's field in state order (p, M) and its integrals (|p|^2, p.M, H).
+SYMBOLIC_FIELD, SYMBOLIC_INTEGRALS = _symbolic()
+
+
+@dataclass(frozen=True)
+class ClebschParameters:
+    """``1/m_i = lam + mu * a_j * a_k`` with ``a_i = 1/J_i`` ((i, j, k) cyclic)."""
+
+    lam: float
+    mu: float
+
+
+def _positive_triple(name: str, values) -> np.ndarray:
+    arr = np.asarray(values, dtype=float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(f"{name}: expected three positive finite numbers, got {values!r}")
+    return arr
+
+
+def clebsch_parameters(J: Sequence[float], m: Sequence[float],
+                       rtol: float = 1e-9) -> ClebschParameters | None:
+    """``(lam, mu)`` when the body meets Clebsch's condition (the points
+    ``(J_i, 1/m_i)`` collinear, written as ``1/m_i = lam + mu a_j a_k``), else None.
+
+    A body with ``J1 = J2 = J3`` meets it only with ``m1 = m2 = m3`` and then ``mu``
+    is arbitrary; ``mu = 0`` is returned.
+    """
+    J = _positive_triple("J", J)
+    m = _positive_triple("m", m)
+    a = 1.0 / J
+    u = np.array([a[1] * a[2], a[0] * a[2], a[0] * a[1]])
+    y = 1.0 / m
+    design = np.stack([np.ones(3), u], axis=1)
+    if np.ptp(u) <= rtol * np.max(np.abs(u)):
+        if np.ptp(y) <= rtol * np.max(y):
+            return ClebschParameters(float(np.mean(y)), 0.0)
+        return None
+    (lam, mu), *_ = np.linalg.lstsq(design, y, rcond=None)
+    if np.max(np.abs(design @ [lam, mu] - y)) > rtol * np.max(y):
+        return None
+    return ClebschParameters(float(lam), float(mu))
+
+
+class KirchhoffBody:
+    """Kirchhoff's equations for total inertias ``J`` and total masses ``m``
+    (body plus fluid); numeric methods take ``x = (p, M)`` of shape ``(..., 6)``."""
+
+    dim = 6
+    names = poly.STATE
+
+    def __init__(self, J: Sequence[float], m: Sequence[float]):
+        self.J = _positive_triple("J", J)
+        self.m = _positive_triple("m", m)
+        self.clebsch = clebsch_parameters(self.J, self.m)
+        self._values = dict(zip(COEFFS, [*(1.0 / self.J), *(1.0 / self.m)]))
+
+    def __repr__(self) -> str:
+        return f"KirchhoffBody(J={self.J.tolist()}, m={self.m.tolist()})"
+
+    @property
+    def integral_names(self) -> tuple[str, ...]:
+        base = ("p_sq", "p_dot_M", "energy")
+        return base + ("clebsch_F4",) if self.clebsch is not None else base
+
+    @property
+    def kirchhoff_coefficients(self):
+        """``(A, B, sign)``: the field is ``sign`` times Kirchhoff's flow of
+        ``1/2 sum(A_i M_i^2 + B_i p_i^2)``; here ``sign = +1``."""
+        return 1.0 / self.J, 1.0 / self.m, 1.0
+
+    def exact(self, obj):
+        return poly.project_all(obj, STATE_RING, self._values)
+
+    @cached_property
+    def exact_field(self):
+        return self.exact(SYMBOLIC_FIELD)
+
+    @cached_property
+    def exact_integrals(self):
+        ints = list(self.exact(SYMBOLIC_INTEGRALS))
+        if self.clebsch is not None:
+            p1, p2, p3, M1, M2, M3 = STATE_RING.gens()
+            a = [poly.rational(1.0 / j) for j in self.J]
+            mu = poly.rational(self.clebsch.mu)
+            half = poly.rational("1/2")
+            ints.append(half * (M1**2 + M2**2 + M3**2
+                                - mu * (a[0] * p1**2 + a[1] * p2**2 + a[2] * p3**2)))
+        return ints
+
+    @cached_property
+    def _eval(self):
+        return {
+            "field": poly.evaluator(self.exact_field, 6),
+            "Dfield": poly.evaluator(poly.jacobian(self.exact_field, 6), 6),
+            "integrals": poly.evaluator(self.exact_integrals, 6),
+        }
+
+    def X(self, x):
+        """Kirchhoff's right-hand side ``(dp/dt, dM/dt)``."""
+        return self._eval["field"](x)
+
+    def DX(self, x):
+        return self._eval["Dfield"](x)
+
+    def integrals(self, x):
+        """``(|p|^2, p.M, H[, F4])`` on the last axis, as named by ``integral_names``."""
+        return self._eval["integrals"](x)
+
+    # the paper's normal form -----------------------------------------------------------
+    def normal_form(self) -> NormalForm:
+        """The map ``z = -(s p, M)``, ``s = sqrt(-mu)``, onto ``ClebschSystem(a = 1/J)``
+        (CONVENTIONS sec. 2). Needs Clebsch's condition with ``mu < 0``."""
+        if self.clebsch is None:
+            raise ValueError(f"body: J={self.J.tolist()}, m={self.m.tolist()} does not meet "
+                             "Clebsch's condition")
+        if not self.clebsch.mu < 0:
+            raise ValueError(f"body: mu = {self.clebsch.mu:g} is not negative; the paper's normal "
+                             "form has no real map for it")
+        return NormalForm(ClebschSystem(tuple(1.0 / self.J)), float(np.sqrt(-self.clebsch.mu)),
+                          self.clebsch.lam)
+
+    @classmethod
+    def from_normal_form(cls, a: Sequence[float], mu: float, lam: float) -> KirchhoffBody:
+        """The physical body with ``J_i = 1/a_i`` and ``1/m_i = lam + mu a_j a_k``."""
+        a = _positive_triple("a", a)
+        u = np.array([a[1] * a[2], a[0] * a[2], a[0] * a[1]])
+        inv_m = lam + mu * u
+        if np.any(inv_m <= 0):
+            raise ValueError(f"lam, mu: lam + mu a_j a_k = {inv_m.tolist()} must be positive")
+        return cls(1.0 / a, 1.0 / inv_m)
+
+
+@dataclass(frozen=True)
+class NormalForm:
+    """``z = -(s p, M)`` solves ``dz/dt = X(a)(z)`` when ``x = (p, M)`` solves Kirchhoff's
+    equations of the body; ``lam`` only shifts the energy by ``lam |p|^2 / 2``."""
+
+    system: ClebschSystem
+    s: float
+    lam: float
+
+    def to_paper(self, x):
+        x = np.asarray(x, dtype=float)
+        return -np.concatenate([self.s * x[..., :3], x[..., 3:]], axis=-1)
+
+    def from_paper(self, z):
+        z = np.asarray(z, dtype=float)
+        return -np.concatenate([z[..., :3] / self.s, z[..., 3:]], axis=-1)

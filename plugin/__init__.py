@@ -1,0 +1,1 @@
+"""The MuJoCo side: the native Kirchhoff passive-force plugin, simulation, recording, CLI."""

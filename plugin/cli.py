@@ -1,0 +1,85 @@
+"""The ``clebsch`` command line: one parser, one module per subcommand.
+
+Exit codes: 0 done, 2 bad input (one line on stderr), 1 internal error (the
+traceback only with ``--debug``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import traceback
+
+#: subcommand name -> module with ``register(subparsers)``; each ``register`` sets
+#: ``func`` on its parser, a callable ``func(args) -> int``.
+SUBCOMMANDS = {
+    "invariants": "plugin.cli_invariants",
+    "map-invariants": "plugin.cli_map_invariants",
+    "simulate": "plugin.cli_simulate",
+    "compare": "plugin.cli_compare",
+    "sweep": "plugin.cli_sweep",
+    "bench": "plugin.cli_bench",
+}
+
+
+class UsageError(ValueError):
+    """Bad input from the user: reported as one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, as for every other bad input
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="clebsch",
+        description="A rigid body in an ideal fluid: MuJoCo added-mass forces, "
+                    "structure-preserving steppers, tensor invariants of the Clebsch system.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for module in SUBCOMMANDS.values():
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name != module:
+                raise
+            continue
+        mod.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    debug = "--debug" in argv
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not getattr(args, "func", None):
+            parser.print_help()
+            return 2
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("clebsch: interrupted", file=sys.stderr)
+        return 130
+    except (UsageError, ValueError, FileNotFoundError, PermissionError, IsADirectoryError,
+            NotADirectoryError) as exc:
+        if debug:
+            traceback.print_exc()
+        print(f"clebsch: error: {exc}" if not str(exc).startswith("clebsch") else str(exc),
+              file=sys.stderr)
+        return 2
+    except Exception:  # noqa: BLE001 - the one place that turns crashes into exit 1
+        if debug:
+            traceback.print_exc()
+        else:
+            print(f"clebsch: internal error: {sys.exc_info()[1]!r} (run with --debug for the "
+                  "traceback)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,61 @@
+"""``clebsch bench``: figures measured side by side in one run.
+
+Each section lives with the code it measures: a module with
+``run(args) -> dict`` (the section's JSON) and ``table(result) -> str``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+from plugin.output import check_writable, write_json
+
+SECTIONS = {
+    "invariants": "invariants.bench",
+    "steppers": "integrators.bench",
+    "plugin": "plugin.bench_plugin",
+}
+
+
+def _available():
+    found = {}
+    for name, module in SECTIONS.items():
+        try:
+            found[name] = importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name != module:
+                raise
+    return found
+
+
+def register(sub):
+    p = sub.add_parser(
+        "bench", help="benchmarks: invariant solver, steppers, plugin",
+        description="Measure the project's performance figures side by side in one run.",
+        epilog="example: clebsch bench --only steppers --json bench.json")
+    p.add_argument("--only", default=None,
+                   help=f"comma-separated sections to run (of {', '.join(SECTIONS)})")
+    p.add_argument("--quick", action="store_true", help="smaller workloads (for smoke tests)")
+    p.add_argument("--json", default=None, metavar="PATH", help="write the figures as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    available = _available()
+    names = list(available) if args.only is None else [s.strip() for s in args.only.split(",")]
+    for name in names:
+        if name not in SECTIONS:
+            raise ValueError(f"--only: unknown section {name!r}; known: {', '.join(SECTIONS)}")
+        if name not in available:
+            raise ValueError(f"--only: section {name!r} is not built yet")
+    if args.json:
+        check_writable(args.json, "--json")
+    result = {}
+    for name in names:
+        mod = available[name]
+        result.update(mod.run(args))
+        print(mod.table(result), file=sys.stdout, flush=True)
+    if args.json:
+        write_json(args.json, result)
+    return 0

@@ -1,0 +1,152 @@
+"""The model layer: exact definitions, their numpy evaluators, the physical map."""
+
+import numpy as np
+import pytest
+
+from invariants import poly
+from models import ClebschSystem, EulerTop, KirchhoffBody
+from models import clebsch as cl
+from models.kirchhoff import clebsch_parameters
+
+
+def lie(field, f):
+    """L_F f = sum_k F^k d_k f, for exact polynomials."""
+    return sum((fk * f.derivative(k) for k, fk in enumerate(field)), f - f)
+
+
+def contract(P, f, n):
+    """(P df)^i = sum_j P^{ij} d_j f."""
+    return [sum((P[i][j] * f.derivative(j) for j in range(n)), f - f) for i in range(n)]
+
+
+def bracket(F, G, n):
+    """[F, G]^i = F^k d_k G^i - G^k d_k F^i."""
+    return [lie(F, G[i]) - lie(G, F[i]) for i in range(n)]
+
+
+S = cl.SYMBOLIC
+a1, a2, a3 = cl.RING.gens()[6:]
+
+
+def test_integrals_of_X_and_Y_symbolically():
+    for f in S.integrals:
+        assert lie(S.X, f).is_zero()
+        assert lie(S.Y, f).is_zero()
+
+
+def test_X_and_Y_commute_symbolically():
+    assert all(c.is_zero() for c in bracket(S.X, S.Y, 6))
+
+
+def test_P1_P2_contractions_from_the_paper():
+    P1, _ = S.bivectors[1]
+    P2, _ = S.bivectors[2]
+    f1, f2, f3, f4 = S.integrals
+    zero = [f1 - f1] * 6
+    assert contract(P1, f1, 6) == zero and contract(P1, f2, 6) == zero
+    assert contract(P1, f3, 6) == S.X
+    assert contract(P1, f4, 6) == S.Y
+    assert contract(P2, f1, 6) == [-2 * y for y in S.Y]
+    assert contract(P2, f2, 6) == zero and contract(P2, f3, 6) == zero
+    assert contract(P2, f4, 6) == [x - (a1 + a2 + a3) * y for x, y in zip(S.X, S.Y)]
+
+
+def test_numpy_evaluators_agree_with_exact_values():
+    system = ClebschSystem(("3/7", "-5/11", "13/17"))
+    rng = np.random.default_rng(0)
+    pts = rng.integers(-9, 10, size=(20, 6))
+    exact_X = system.exact_X
+    want = np.array([[float(poly.to_fraction(f(*[poly.rational(int(v)) for v in pt])))
+                      for f in exact_X] for pt in pts])
+    np.testing.assert_allclose(system.X(pts.astype(float)), want, rtol=1e-14, atol=1e-12)
+    # batch shapes
+    assert system.X(np.zeros((2, 3, 6))).shape == (2, 3, 6)
+    assert system.integrals(np.zeros(6)).shape == (4,)
+    assert system.bivector(2, np.zeros((5, 6))).shape == (5, 6, 6)
+    assert system.DX(np.zeros(6)).shape == (6, 6)
+
+
+def test_clebsch_X_by_hand_at_a_point():
+    # The field written out from eq. (x-cl) at a = (1, 2, 3), x = (1, 2, 3, 4, 5, 6).
+    s = ClebschSystem((1, 2, 3))
+    p1, p2, p3, M1, M2, M3 = 1, 2, 3, 4, 5, 6
+    want = [2 * 5 * 3 - 3 * 6 * 2, 3 * 6 * 1 - 1 * 4 * 3, 1 * 4 * 2 - 2 * 5 * 1,
+            (2 - 3) * (1 * 2 * 3 + 5 * 6), (3 - 1) * (2 * 1 * 3 + 4 * 6),
+            (1 - 2) * (3 * 1 * 2 + 4 * 5)]
+    np.testing.assert_array_equal(s.X(np.array([p1, p2, p3, M1, M2, M3], float)), want)
+
+
+def test_bad_a_is_refused():
+    with pytest.raises(ValueError, match="a:"):
+        ClebschSystem((1, 2))
+    with pytest.raises(ValueError, match="a:"):
+        ClebschSystem((1, 2, "x"))
+    with pytest.raises(ValueError, match="k:"):
+        ClebschSystem().bivector(9, np.zeros(6))
+
+
+def test_clebsch_X_is_reversed_kirchhoff_flow():
+    # X = -(Kirchhoff field with A = a, B_i = -a_j a_k), as an identity in a.
+    from models.kirchhoff import RING as KR
+    from models.kirchhoff import SYMBOLIC_FIELD
+    values = {"A1": "3/7", "A2": "-5/11", "A3": "13/17"}
+    a = [poly.rational(values[k]) for k in ("A1", "A2", "A3")]
+    values.update(B1=-a[1] * a[2], B2=-a[0] * a[2], B3=-a[0] * a[1])
+    kf = poly.project_all(SYMBOLIC_FIELD, cl.STATE_RING, values)
+    assert KR.nvars() == 12
+    system = ClebschSystem(("3/7", "-5/11", "13/17"))
+    assert [-f for f in kf] == list(system.exact_X)
+
+
+def test_kirchhoff_integrals_conserved_exactly():
+    body = KirchhoffBody(J=(0.7, 1.1, 1.9), m=(2.0, 3.0, 5.0))
+    for f in body.exact_integrals:
+        assert lie(body.exact_field, f).is_zero()
+    assert body.clebsch is None and body.integral_names == ("p_sq", "p_dot_M", "energy")
+
+
+def test_clebsch_body_round_trip_and_flow_map():
+    a = np.array([1 / 0.7, 1 / 1.1, 1 / 1.9])
+    body = KirchhoffBody.from_normal_form(a, mu=-0.3, lam=0.9)
+    params = clebsch_parameters(body.J, body.m)
+    assert params is not None
+    assert params.mu == pytest.approx(-0.3, rel=1e-12) and params.lam == pytest.approx(0.9)
+    assert body.integral_names[-1] == "clebsch_F4"
+    for f in body.exact_integrals:  # F4 is an integral of the physical field too
+        assert lie(body.exact_field, f).is_zero() or max(
+            abs(float(poly.to_fraction(c))) for c in lie(body.exact_field, f).coeffs()) < 1e-12
+    nf = body.normal_form()
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(10, 6))
+    np.testing.assert_allclose(nf.from_paper(nf.to_paper(x)), x, rtol=1e-15)
+    # z = -(s p, M) carries the physical flow onto X: dz/dt = L dx/dt = X(z).
+    np.testing.assert_allclose(nf.to_paper(body.X(x)), nf.system.X(nf.to_paper(x)),
+                               rtol=1e-12, atol=1e-12)
+    # F4 of the body is f4 of the paper, p.M maps to s f2, |p|^2 to f1 / s^2
+    z = nf.to_paper(x)
+    f = nf.system.integrals(z)
+    phys = body.integrals(x)
+    np.testing.assert_allclose(f[:, 0], nf.s**2 * phys[:, 0], rtol=1e-12)
+    np.testing.assert_allclose(f[:, 1], nf.s * phys[:, 1], rtol=1e-12)
+    np.testing.assert_allclose(f[:, 3], phys[:, 3], rtol=1e-12)
+    np.testing.assert_allclose(f[:, 2] + nf.lam * phys[:, 0] / 2, phys[:, 2], rtol=1e-12)
+
+
+def test_non_clebsch_body_has_no_normal_form():
+    body = KirchhoffBody(J=(1.0, 2.0, 3.0), m=(1.0, 5.0, 2.0))
+    with pytest.raises(ValueError, match="Clebsch"):
+        body.normal_form()
+    with pytest.raises(ValueError, match="J:"):
+        KirchhoffBody(J=(1.0, -2.0, 3.0), m=(1, 1, 1))
+
+
+def test_euler_top():
+    top = EulerTop((1, 2, 4))
+    for f in top.exact_integrals:
+        assert lie(top.exact_X, f).is_zero()
+    P1, P2 = top.exact_bivector(1), top.exact_bivector(2)
+    f1, f2 = top.exact_integrals
+    # X = P2 df1 = -P1 df2 (E df1 df2 with the two orders)
+    assert contract(P2, f1, 3) == list(top.exact_X)
+    assert contract(P1, f2, 3) == [-x for x in top.exact_X]
+    np.testing.assert_allclose(top.bivector(1, np.array([1.0, 2.0, 3.0]))[0, 1], 4 * 3)
