@@ -14,7 +14,7 @@ from functools import cached_property
 
 import numpy as np
 
-from invariants import poly
+from invariants import poly, tensor
 
 #: Q[p1, p2, p3, M1, M2, M3, a1, a2, a3]: the objects of the paper, symbolic in a.
 RING = poly.ring(poly.STATE + poly.PARAMS)
@@ -72,9 +72,149 @@ def _symbolic():
         (4, 5): -a3 * M3, (4, 6): a2 * M2, (5, 6): -a1 * M1,
     })
     one = RING.from_dict({(0,) * 9: 1})
+    cubic = _cubic(p1, p2, p3, M1, M2, M3, a1, a2, a3, f1, f2, f3, f4, P2)
+    s1, s2, s3 = a1 + a2 + a3, a1 * a2 + a1 * a3 + a2 * a3, a1 * a2 * a3
+    casimirs = {
+        1: [(f1, one), (f2, one)],
+        2: [(f2, one), (f3, one)],
+        3: [(s2 * f1 + 2 * f3, one), (2 * f1 * f4 - f2**2, one)],  # paper: s2 f1 + f3
+        4: [((a1**2 * a2**2 + a1**2 * a3**2 + a2**2 * a3**2) * f1 + 2 * s2 * f3 - 4 * s3 * f4, one),
+            (s2**2 * f1**2 + 4 * s3 * f2**2 + 4 * f3**2 + 4 * (s2 * f3 - 2 * s3 * f4) * f1, one)],
+        5: [(f3, f2), ((f4 - s1 * f1 / 2) ** 2, f2)],
+        6: [(f2, f1), (f4**2, f1)],
+    }
+    # Proposition 1: P1 = L_V P2; V = numerator / (2 a1 a2 a3)
+    V = ([a2 * a3 * p1, a1 * a3 * p2, a1 * a2 * p3,
+          (a2 + a3) * a1 * M1, (a1 + a3) * a2 * M2, (a1 + a2) * a3 * M3], 2 * s3)
+    dfs = [tensor.differential(f, 6) for f in (f1, f2, f3, f4)]
+    P_f = tensor.levi_civita(dfs, 6).to_array()
     return dict(X=X, Y=Y, integrals=[f1, f2, f3, f4],
-                bivectors={1: (P1, one), 2: (P2, one)},
-                casimirs={1: [(f1, one), (f2, one)], 2: [(f2, one), (f3, one)]})
+                bivectors={1: (P1, one), 2: (P2, one), 3: (cubic["P3hat"], f2),
+                           4: (cubic["P4hat"], f2), 5: (cubic["P5"], one), 6: (cubic["P6"], one)},
+                casimirs=casimirs, P_f=P_f, V=V)
+
+
+def _cubic(p1, p2, p3, M1, M2, M3, a1, a2, a3, f1, f2, f3, f4, P2):
+    """The paper's cubic bivectors ``P3hat, P4hat, P5, P6`` (secs. 3.1, 3.2), with the
+    misprinted entries corrected by the solver (docs/paper-reproduction.md)."""
+    MM = M1**2 + M2**2 + M3**2
+    Mp = p2 * p3 * M1 + p1 * p3 * M2 + p1 * p2 * M3
+    P3_f2 = {
+        (1, 2): M3, (1, 3): -M2, (1, 5): (a1 + a3) * p3, (1, 6): -(a1 + a2) * p2,
+        (2, 3): M1, (2, 4): -(a2 + a3) * p3, (2, 6): (a1 + a2) * p1,
+        (3, 4): (a2 + a3) * p2, (3, 5): -(a1 + a3) * p1,
+        (4, 5): 2 * a3 * M3, (4, 6): -2 * a2 * M2, (5, 6): 2 * a1 * M1,
+    }
+    P3_rest = {
+        (1, 2): -p3 * MM, (1, 3): p2 * MM, (1, 4): (a3 - a2) * (Mp - 2 * p2 * p3 * M1),
+        (1, 5): (a3 - a1) * (p2**2 + p3**2) * M3, (1, 6): (a1 - a2) * (p2**2 + p3**2) * M2,
+        (2, 3): -p1 * MM, (2, 4): (a2 - a3) * (p1**2 + p3**2) * M3,
+        (2, 5): (a1 - a3) * (Mp - 2 * p1 * p3 * M2), (2, 6): (a1 - a2) * (p1**2 + p3**2) * M1,
+        (3, 4): (a2 - a3) * (p1**2 + p2**2) * M2, (3, 5): (a3 - a1) * (p1**2 + p2**2) * M1,
+        (3, 6): (a2 - a1) * (Mp - 2 * p1 * p2 * M3),
+        (4, 5): (a2 - a3) * (a3 - a1) * (p1**2 + p2**2) * p3,
+        (4, 6): (a2 - a3) * (a2 - a1) * (p1**2 + p3**2) * p2,
+        (5, 6): (a3 - a1) * (a1 - a2) * (p2**2 + p3**2) * p1,
+    }
+    zero = f2 - f2
+    P3hat = {k: f2 * P3_f2.get(k, zero) + P3_rest.get(k, zero) for k in P3_rest}
+    P4hat = {
+        (1, 2): a3 * M3 * (f2 + p3 * M3) + p3 * (a1 * M1**2 + a2 * M2**2),
+        (1, 3): -a2 * M2 * (f2 + p2 * M2) - p2 * (a1 * M1**2 + a3 * M3**2),
+        (2, 3): a1 * M1 * (f2 + p1 * M1) + p1 * (a2 * M2**2 + a3 * M3**2),
+        (1, 4): (a2 - a3) * (-a1 * M1 * p2 * p3 + a2 * M2 * p1 * p3 + a3 * M3 * p1 * p2
+                             + M1 * M2 * M3),
+        (2, 5): (a3 - a1) * (a1 * M1 * p2 * p3 - a2 * M2 * p1 * p3 + a3 * M3 * p1 * p2
+                             + M1 * M2 * M3),
+        (3, 6): (a1 - a2) * (a1 * M1 * p2 * p3 + a2 * M2 * p1 * p3 - a3 * M3 * p1 * p2
+                             + M1 * M2 * M3),
+        (1, 5): (-2 * M3 * a1 * a3 * p3**2 - p3 * (f2 - p3 * M3) * (a1 * a2 + 2 * a1 * a3 - a2 * a3)
+                 - M3 * (M1**2 - a3 * p2**2) * (a1 - a3)),
+        (1, 6): (2 * M2 * a1 * a2 * p2**2 + p2 * (f2 - p2 * M2) * (2 * a1 * a2 + a1 * a3 - a2 * a3)
+                 + M2 * (M1**2 - a2 * p3**2) * (a1 - a2)),
+        # corrected: the paper prints M3 (M2^2 - a3 p1^2 + M2^2)(a2 - a3)
+        (2, 4): (2 * M3 * a3 * a2 * p3**2 + p3 * (f2 - p3 * M3) * (a1 * a2 - a1 * a3 + 2 * a2 * a3)
+                 + M3 * (M2**2 - a3 * p1**2) * (a2 - a3)),
+        (2, 6): (-2 * a1 * M1 * a2 * p1**2 - p1 * (f2 - p1 * M1) * (2 * a1 * a2 - a1 * a3 + a2 * a3)
+                 + M1 * (M2**2 - a1 * p3**2) * (a1 - a2)),
+        (3, 4): (-2 * a3 * M2 * a2 * p2**2 + p2 * (f2 - p2 * M2) * (a1 * a2 - a1 * a3 - 2 * a2 * a3)
+                 + M2 * (M3**2 - a2 * p1**2) * (a2 - a3)),
+        (3, 5): (2 * a3 * M1 * a1 * p1**2 - p1 * (f2 - p1 * M1) * (a1 * a2 - 2 * a1 * a3 - a2 * a3)
+                 - M1 * (M3**2 - a1 * p2**2) * (a1 - a3)),
+        (4, 5): (-2 * p3 * a3**2 * M3**2
+                 + (a1 * a2 - a1 * a3 - a2 * a3 - a3**2) * (f2 - p3 * M3) * M3
+                 + p3 * (a1 * p2**2 + a2 * p1**2) * (a2 - a3) * (a1 - a3)),
+        (4, 6): (2 * p2 * a2**2 * M2**2
+                 + (a1 * a2 - a1 * a3 + a2**2 + a2 * a3) * (f2 - p2 * M2) * M2
+                 + p2 * (a1 * p3**2 + a3 * p1**2) * (a2 - a3) * (a1 - a2)),
+        (5, 6): (-2 * p1 * a1**2 * M1**2
+                 - (a1**2 + a1 * a2 + a1 * a3 - a2 * a3) * (f2 - p1 * M1) * M1
+                 + p1 * (a2 * p3**2 + a3 * p2**2) * (a1 - a3) * (a1 - a2)),
+    }
+    P5hat = {
+        (1, 2): 2 * a3 * (f1 - p3**2) * M3 - 2 * (a1 * p1 * M1 + a2 * p2 * M2) * p3,
+        (1, 3): -2 * a2 * (f1 - p2**2) * M2 + 2 * (a1 * p1 * M1 + a3 * p3 * M3) * p2,
+        (2, 3): 2 * a1 * (f1 - p1**2) * M1 - 2 * (a2 * p2 * M2 + a3 * p3 * M3) * p1,
+        (1, 4): (2 * (a2 - a3) * (a1 * p2 * p3 + M2 * M3) * p1
+                 - 2 * M1 * (p3 * a2 * M2 - p2 * a3 * M3)),
+        (2, 5): (-2 * (a1 - a3) * (a2 * p1 * p3 + M1 * M3) * p2
+                 + 2 * M2 * (p3 * a1 * M1 - p1 * a3 * M3)),
+        (3, 6): (2 * (a1 - a2) * (a3 * p1 * p2 + M1 * M2) * p3
+                 - 2 * M3 * (p2 * a1 * M1 - p1 * a2 * M2)),
+        (1, 5): (-2 * a2 * ((a1 - a3) * p1**2 + M2**2) * p3
+                 - 2 * M3 * ((a1 - a3) * p1 * M1 - a3 * p2 * M2)),
+        (1, 6): (2 * a3 * ((a1 - a2) * p1**2 + M3**2) * p2
+                 + 2 * M2 * ((a1 - a2) * p1 * M1 - a2 * p3 * M3)),
+        (2, 4): (2 * a1 * ((a2 - a3) * p2**2 + M1**2) * p3
+                 + 2 * M3 * ((a2 - a3) * p2 * M2 - a3 * p1 * M1)),
+        (2, 6): (-2 * a3 * ((a2 - a1) * p2**2 + M3**2) * p1
+                 - 2 * M1 * ((a2 - a1) * p2 * M2 - a1 * p3 * M3)),
+        # corrected: the paper prints a2 p1 M1 p1 (a term of degree 4) for a2 p1 M1
+        (3, 4): (-2 * a1 * ((a3 - a2) * p3**2 + M1**2) * p2
+                 - 2 * M2 * ((a3 - a2) * p3 * M3 - a2 * p1 * M1)),
+        (3, 5): (2 * a2 * ((a3 - a1) * p3**2 + M2**2) * p1
+                 + 2 * M1 * ((a3 - a1) * p3 * M3 - a1 * p2 * M2)),
+        (4, 5): (2 * ((a3 - a1) * M1**2 + (a3 - a2) * M2**2) * M3
+                 - 2 * (a2 * (a1 - a3) * p1 * M1 + a1 * (a2 - a3) * p2 * M2) * p3),
+        (4, 6): (2 * ((a1 - a2) * M1**2 + (a3 - a2) * M3**2) * M2
+                 + 2 * (a3 * (a1 - a2) * p1 * M1 + a1 * (a3 - a2) * p3 * M3) * p2),
+        (5, 6): (2 * ((a1 - a2) * M2**2 + (a1 - a3) * M3**2) * M1
+                 + 2 * (a3 * (a1 - a2) * p2 * M2 + a2 * (a1 - a3) * p3 * M3) * p1),
+    }
+    P6 = {
+        (1, 2): 2 * (p3**2 - f1) * M3 + 2 * (f2 - p3 * M3) * p3,
+        # corrected: the paper prints -2 (f1 - p2^2) M2 as the first term
+        (1, 3): 2 * (f1 - p2**2) * M2 - 2 * (f2 - p2 * M2) * p2,
+        (2, 3): 2 * (p1**2 - f1) * M1 + 2 * (f2 - p1 * M1) * p1,
+        (1, 4): 2 * (p3 * M2 - p2 * M3) * M1 - 2 * (a2 - a3) * p1 * p2 * p3,
+        (2, 5): -2 * (p3 * M1 - p1 * M3) * M2 + 2 * (a1 - a3) * p1 * p2 * p3,
+        (3, 6): 2 * (p2 * M1 - p1 * M2) * M3 - 2 * (a1 - a2) * p1 * p2 * p3,
+        (4, 5): 2 * ((a2 - a3) * p2 * M2 + (a1 - a3) * p1 * M1) * p3 - 2 * f4 * M3,
+        (4, 6): 2 * ((a2 - a3) * p3 * M3 + (a2 - a1) * p1 * M1) * p2 + 2 * f4 * M2,
+        (5, 6): 2 * ((a3 - a1) * p3 * M3 + (a2 - a1) * p2 * M2) * p1 - 2 * f4 * M1,
+        (1, 5): (-a3 * p3**3
+                 + (a1 * p1**2 - a2 * p2**2 - 2 * a3 * p1**2 - M1**2 + M2**2 - M3**2) * p3
+                 - 2 * M3 * M2 * p2),
+        (1, 6): (a2 * p2**3
+                 + (-a1 * p1**2 + 2 * a2 * p1**2 + a3 * p3**2 + M1**2 + M2**2 - M3**2) * p2
+                 + 2 * M3 * M2 * p3),
+        (2, 4): (a3 * p3**3
+                 + (a1 * p1**2 - a2 * p2**2 + 2 * a3 * p2**2 - M1**2 + M2**2 + M3**2) * p3
+                 + 2 * M3 * M1 * p1),
+        (2, 6): (-a1 * p1**3
+                 + (-2 * a1 * p2**2 + a2 * p2**2 - a3 * p3**2 - M1**2 - M2**2 + M3**2) * p1
+                 - 2 * M3 * M1 * p3),
+        (3, 4): (-a2 * p2**3
+                 + (-a1 * p1**2 - 2 * a2 * p3**2 + a3 * p3**2 + M1**2 - M2**2 - M3**2) * p2
+                 - 2 * M2 * M1 * p1),
+        (3, 5): (a1 * p1**3
+                 + (2 * a1 * p3**2 + a2 * p2**2 - a3 * p3**2 + M1**2 - M2**2 + M3**2) * p1
+                 + 2 * M2 * M1 * p2),
+    }
+    # P5 = P5hat + (2 f4 - (a1 + a2 + a3) f1) P2
+    c = 2 * f4 - (a1 + a2 + a3) * f1
+    P5 = [[e + c * q for e, q in zip(row, qrow)] for row, qrow in zip(_skew(P5hat), P2)]
+    return dict(P3hat=_skew(P3hat), P4hat=_skew(P4hat), P5=P5, P6=_skew(P6))
 
 
 @dataclass(frozen=True)
@@ -84,6 +224,7 @@ class Symbolic:
     ``bivectors[k] = (numerator, denominator)``: ``P_k = numerator / denominator``
     (the denominator is 1 except for the rational ``P3 = P3hat/f2``, ``P4 = P4hat/f2``);
     ``casimirs[k]`` lists the Casimirs of ``P_k`` as ``(numerator, denominator)``.
+    Entries misprinted in the paper are corrected (docs/paper-reproduction.md).
     """
 
     X: list
@@ -91,6 +232,10 @@ class Symbolic:
     integrals: list
     bivectors: dict = field(default_factory=dict)
     casimirs: dict = field(default_factory=dict)
+    #: ``E df1 df2 df3 df4`` (6x6, rank 2)
+    P_f: list = field(default_factory=list)
+    #: the Liouville field of Proposition 1 as ``(numerator, denominator)``, ``P1 = L_V P2``
+    V: tuple = ()
 
 
 SYMBOLIC = Symbolic(**_symbolic())

@@ -49,7 +49,23 @@ def build_parser() -> argparse.ArgumentParser:
                 raise
             continue
         mod.register(sub)
+    examples = filter(None, (_first_example(p) for p in sub.choices.values()))
+    parser.epilog = "examples:\n" + "\n".join(f"  {ex}" for ex in examples)
     return parser
+
+
+def _first_example(parser) -> str | None:
+    """The first ``clebsch ...`` line of a subcommand's epilog (its comment dropped)."""
+    for line in (parser.epilog or "").splitlines():
+        text = line.strip().removeprefix("example:").split("  #")[0].strip()
+        if text.startswith("clebsch "):
+            return text
+    return None
+
+
+def one_line(exc: BaseException) -> str:
+    """The message of ``exc`` on one line (some libraries report over several)."""
+    return "; ".join(part.strip() for part in str(exc).splitlines() if part.strip())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -69,15 +85,16 @@ def main(argv: list[str] | None = None) -> int:
             NotADirectoryError) as exc:
         if debug:
             traceback.print_exc()
-        print(f"clebsch: error: {exc}" if not str(exc).startswith("clebsch") else str(exc),
-              file=sys.stderr)
+        msg = one_line(exc)
+        print(msg if msg.startswith("clebsch") else f"clebsch: error: {msg}", file=sys.stderr)
         return 2
     except Exception:  # noqa: BLE001 - the one place that turns crashes into exit 1
         if debug:
             traceback.print_exc()
         else:
-            print(f"clebsch: internal error: {sys.exc_info()[1]!r} (run with --debug for the "
-                  "traceback)", file=sys.stderr)
+            exc = sys.exc_info()[1]
+            print(f"clebsch: internal error: {type(exc).__name__}: {one_line(exc)} (run with "
+                  "--debug for the traceback)", file=sys.stderr)
         return 1
 
 

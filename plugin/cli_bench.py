@@ -12,7 +12,7 @@ import sys
 from plugin.output import check_writable, write_json
 
 SECTIONS = {
-    "invariants": "invariants.bench",
+    "invariants": "plugin.bench_invariants",
     "steppers": "integrators.bench",
     "plugin": "plugin.bench_plugin",
 }
