@@ -15,6 +15,7 @@ SECTIONS = {
     "invariants": "plugin.bench_invariants",
     "steppers": "integrators.bench",
     "plugin": "plugin.bench_plugin",
+    "maps": "plugin.bench_maps",
 }
 
 

@@ -1,0 +1,68 @@
+"""``clebsch bench --only maps``: the Kahan-map invariants, timed.
+
+Euler-top analysis end to end; the orbit-relation search for the Clebsch maps;
+the exact Jacobian of ``phi_X`` and how far its factorisation over Q gets.
+"""
+
+from __future__ import annotations
+
+import time
+from fractions import Fraction
+
+from invariants import darboux, maps, orbits
+from plugin import cli_map_invariants as cmi
+
+EPS = Fraction(1, 10)
+
+
+def run(args) -> dict:
+    quick = getattr(args, "quick", False)
+    out: dict = {}
+    t = time.perf_counter()
+    euler = cmi.analyse("euler", "kahan", 2, EPS)
+    out["euler_end_to_end_s"] = time.perf_counter() - t
+    out["euler_darboux_dimension"] = euler["darboux_dimension"]
+    steps = 500 if quick else 2000
+    for name in ("kahan-x", "kahan-y"):
+        t = time.perf_counter()
+        _, field = cmi.field_of("clebsch", name)
+        phi = maps.kahan(field, EPS)
+        x0 = orbits.initial_points(6)
+        summary = orbits.orbit_summary(orbits.map_orbits(phi, x0, steps))
+        out[f"{name}_orbit_search_s"] = time.perf_counter() - t
+        out[f"{name}_orbit_quadrics"] = summary["count"]
+        out[f"{name}_gap_decades"] = summary["gap"]
+    out["orbit_steps"] = steps
+    if not quick:
+        _, field = cmi.field_of("clebsch", "kahan-x")
+        t = time.perf_counter()
+        phi = maps.kahan(field, EPS)
+        J = darboux.kahan_jacobian(field, phi, EPS)
+        out["phi_x_jacobian_s"] = time.perf_counter() - t
+        out["phi_x_jacobian_degrees"] = [int(J.numerator.total_degree()),
+                                         int(J.denominator.total_degree())]
+        out["phi_x_jacobian_numerator_terms"] = len(J.numerator.monoms())
+        f = darboux.factorise(J.numerator)
+        out["phi_x_factor_s"] = f.seconds
+        out["phi_x_numerator_factors"] = [[int(q.total_degree()), int(m), len(q.monoms())]
+                                          for q, m in f.factors]
+        out["phi_x_peak_rss_mb"] = f.peak_rss_mb
+    return {"maps": out}
+
+
+def table(result: dict) -> str:
+    r = result["maps"]
+    lines = ["Kahan-map invariants (eps = 1/10)",
+             f"  Euler top, end to end           {r['euler_end_to_end_s']:8.2f} s "
+             f"(Darboux dimension {r['euler_darboux_dimension']})"]
+    for name in ("kahan-x", "kahan-y"):
+        lines.append(f"  orbit relations {name:8s} {r['orbit_steps']:5d} steps x 3 "
+                     f"{r[f'{name}_orbit_search_s']:6.2f} s ({r[f'{name}_orbit_quadrics']} "
+                     f"quadrics, gap {r[f'{name}_gap_decades']:.1f} decades)")
+    if "phi_x_jacobian_s" in r:
+        lines.append(f"  phi_X Jacobian (closed form)    {r['phi_x_jacobian_s']:8.2f} s, degrees "
+                     f"{r['phi_x_jacobian_degrees']}, {r['phi_x_jacobian_numerator_terms']} terms")
+        facs = ", ".join(f"deg {d} (x{m}, {t} terms)" for d, m, t in r["phi_x_numerator_factors"])
+        lines.append(f"  phi_X numerator factored        {r['phi_x_factor_s']:8.2f} s: {facs}; "
+                     f"peak RSS {r['phi_x_peak_rss_mb']:.0f} MB")
+    return "\n".join(lines)

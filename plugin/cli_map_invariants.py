@@ -1,0 +1,146 @@
+"""``clebsch map-invariants``: what a Kahan map keeps.
+
+The brute-force Darboux method (exact Jacobian, its factors over Q, Darboux
+polynomials for the cofactor ``c`` with ``c^2 = J``) and the data-driven route
+(polynomial relations of degree <= 2 on floating-point orbits, decided by a
+singular-value gap that is reported).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from fractions import Fraction
+
+from invariants import darboux, maps, orbits, poly
+from models import ClebschSystem, EulerTop
+from plugin.output import check_writable, write_json
+
+SYSTEMS = ("euler", "clebsch")
+MAPS = ("kahan", "kahan-x", "kahan-y")
+MAX_DEGREE = 6
+DEFAULT_EPS = "1/10"
+
+EXAMPLE = """\
+examples:
+  clebsch map-invariants --system euler                   # J = n^2/d^4, Darboux quadrics
+  clebsch map-invariants --system clebsch --map kahan-y --eps 1/20 --json kahan_y.json
+"""
+
+
+def register(sub):
+    p = sub.add_parser(
+        "map-invariants", help="Jacobian, Darboux polynomials and orbit relations of a Kahan map",
+        description="Analyse the Kahan map of the Euler top or of the Clebsch fields X, Y: the "
+                    "exact Jacobian and its factors over Q, the Darboux polynomials for the "
+                    "cofactor c with c^2 = J, and the number of independent quadrics each "
+                    "floating-point orbit lies on (with the singular-value gap).",
+        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--system", default="euler", help=f"one of {', '.join(SYSTEMS)} "
+                   "(default euler)")
+    p.add_argument("--map", default="kahan", help="kahan (of X), kahan-x (the same), kahan-y "
+                   "(Clebsch only; default kahan)")
+    p.add_argument("--degree", default="2", help=f"highest degree of the Darboux polynomials, "
+                   f"0..{MAX_DEGREE} (default 2)")
+    p.add_argument("--eps", default=DEFAULT_EPS, help="eps = h/2, a positive rational such as "
+                   f"1/10 or 0.05 (default {DEFAULT_EPS})")
+    p.add_argument("--json", default=None, metavar="PATH", help="write the results as JSON")
+    p.set_defaults(func=run)
+
+
+def parse(system: str, map_name: str, degree, eps) -> tuple[str, str, int, Fraction]:
+    """Validate the options; errors name the flag and the value."""
+    if system not in SYSTEMS:
+        raise ValueError(f"--system: unknown system {system!r}; known: {', '.join(SYSTEMS)}")
+    if map_name not in MAPS:
+        raise ValueError(f"--map: unknown map {map_name!r}; known: {', '.join(MAPS)}")
+    if system == "euler" and map_name == "kahan-y":
+        raise ValueError("--map: 'kahan-y' needs the field Y, which only --system clebsch has")
+    try:
+        deg = int(str(degree))
+    except ValueError:
+        raise ValueError(f"--degree: not an integer: {degree!r}") from None
+    if not 0 <= deg <= MAX_DEGREE:
+        raise ValueError(f"--degree: {deg} is outside 0..{MAX_DEGREE}")
+    try:
+        e = Fraction(str(eps).strip())
+    except (ValueError, ZeroDivisionError):
+        raise ValueError(f"--eps: not a rational number: {eps!r}") from None
+    if e <= 0:
+        raise ValueError(f"--eps: must be positive, got {eps!r}")
+    return system, map_name, deg, e
+
+
+def field_of(system: str, map_name: str):
+    """``(model, exact field)`` for a system and map name."""
+    if system == "euler":
+        model = EulerTop()
+        return model, model.exact_X
+    model = ClebschSystem()
+    return model, model.exact_Y if map_name == "kahan-y" else model.exact_X
+
+
+def analyse(system: str, map_name: str, degree: int, eps: Fraction,
+            steps: int = 2000, seed: int = 0) -> dict:
+    """Everything the command reports, as the JSON document."""
+    t0 = time.perf_counter()
+    model, field = field_of(system, map_name)
+    e = poly.rational(eps)
+    phi = maps.kahan(field, e)
+    J = darboux.kahan_jacobian(field, phi, e)
+    num = darboux.factorise(J.numerator)
+    den = darboux.factorise(J.denominator)
+    factors = num.as_json(phi.dim) + [
+        {**f, "multiplicity": -f["multiplicity"]} for f in den.as_json(phi.dim)]
+    c = darboux.square_root(J)
+    basis = [] if c is None else darboux.darboux_polynomials(phi, c, degree)
+    x0 = orbits.initial_points(phi.dim, seed=seed)
+    orbit = orbits.orbit_summary(orbits.map_orbits(phi, x0, steps))
+    return {
+        "system": system,
+        "map": map_name,
+        "eps": str(eps),
+        "degree": degree,
+        "jacobian": {
+            "numerator_degree": int(J.numerator.total_degree()),
+            "denominator_degree": int(J.denominator.total_degree()),
+            "factors": factors,
+        },
+        "darboux_dimension": len(basis),
+        "darboux_basis": [str(D) for D in basis],
+        "orbit_quadrics": orbit["count"],
+        "gap": orbit["gap"],
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def table(result: dict) -> str:
+    jac = result["jacobian"]
+    lines = [f"{result['system']} / {result['map']}  eps = {result['eps']}",
+             f"  Jacobian: numerator degree {jac['numerator_degree']}, denominator degree "
+             f"{jac['denominator_degree']}"]
+    for f in jac["factors"]:
+        text = f["polynomial"] if f["polynomial"] is not None else f"({f['terms']} terms)"
+        if len(text) > 70:
+            text = text[:67] + "..."
+        lines.append(f"    factor^{f['multiplicity']:+d}  degree {f['degree']:2d}  {text}")
+    lines.append(f"  Darboux polynomials of degree <= {result['degree']} for c^2 = J: "
+                 f"dimension {result['darboux_dimension']}")
+    lines.extend(f"    {D}" for D in result["darboux_basis"])
+    gap = "n/a" if result["gap"] is None else f"{result['gap']:.1f} decades"
+    lines.append(f"  independent quadrics on each orbit: {result['orbit_quadrics']} "
+                 f"(singular-value gap {gap})")
+    lines.append(f"  {result['seconds']:.2f} s")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    system, map_name, degree, eps = parse(args.system, args.map, args.degree, args.eps)
+    if args.json:
+        check_writable(args.json, "--json")
+    result = analyse(system, map_name, degree, eps)
+    print(table(result), file=sys.stdout)
+    if args.json:
+        write_json(args.json, result)
+    return 0

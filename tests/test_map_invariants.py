@@ -1,0 +1,270 @@
+"""Invariants of the Kahan maps: exact maps, Jacobians, Darboux polynomials, orbit
+relations, two-point conserved quantities, and the ``map-invariants`` command.
+
+Expected values come from the paper (sec. 5, typed in below), from closed forms,
+or from independent computations (exact derivatives at a point, the paper's
+linear systems, DOP853 orbits)."""
+
+import json
+
+import numpy as np
+import pytest
+
+import integrators
+from invariants import darboux, maps, orbits, poly
+from models import ClebschSystem, EulerTop, euler_top
+from plugin import cli, cli_map_invariants
+
+EPS = poly.rational("1/10")
+
+
+def exact_b(top):
+    a1, a2, a3 = top.a_exact
+    return [a2 - a3, a3 - a1, a1 - a2]
+
+
+# -- Euler top: the paper's n, d and D1..D6 --------------------------------------------
+
+
+def paper_n_d(x1, x2, x3, b1, b2, b3, e):
+    """The paper's n(x), d(x) of sec. 5.1, as printed."""
+    n = (1 - 2 * (b1 * b2 * x3**2 + b1 * b3 * x2**2 + b2 * b3 * x1**2) * e**2
+         - 8 * b1 * b2 * b3 * x1 * x2 * x3 * e**3
+         + (b1**2 * b2**2 * x3**4 - 2 * b1**2 * b2 * b3 * x2**2 * x3**2 + b1**2 * b3**2 * x2**4
+            - 2 * b1 * b2**2 * b3 * x1**2 * x3**2 - 2 * b1 * b2 * b3**2 * x1**2 * x2**2
+            + b2**2 * b3**2 * x1**4) * e**4)
+    d = (1 - (b1 * b2 * x3**2 + b1 * b3 * x2**2 + b2 * b3 * x1**2) * e**2
+         - 2 * b1 * b2 * b3 * x1 * x2 * x3 * e**3)
+    return n, d
+
+
+def paper_D(x1, x2, x3, b1, b2, b3, e):
+    """D1..D6 as printed, and D6' = b3 x1^2 - b1 x3^2 (the cyclic image of D5)."""
+    return [b1 * (1 - e**2 * b2 * b3 * x1**2), b2 * (1 - e**2 * b3 * b1 * x2**2),
+            b3 * (1 - e**2 * b1 * b2 * x3**2),
+            b1 * x2**2 - b2 * x1**2, b2 * x3**2 - b3 * x2**2, b3 * x1**2 - b1 * x2**2,
+            b3 * x1**2 - b1 * x3**2]
+
+
+def test_euler_jacobian_is_n2_over_d4_symbolically():
+    """Symbolic in a1, a2, a3 and eps: both the general Jacobian of a rational map
+    and Kahan's closed form give exactly the paper's n^2 / d^4."""
+    phi = maps.kahan(euler_top.SYMBOLIC_X, None)
+    x1, x2, x3, a1, a2, a3, e = phi.ring.gens()
+    n, d = paper_n_d(x1, x2, x3, a2 - a3, a3 - a1, a1 - a2, e)
+    J = darboux.jacobian(phi)
+    assert J.numerator == n**2 and J.denominator == d**4
+    assert darboux.kahan_jacobian(euler_top.SYMBOLIC_X, phi, None) == J
+    assert phi.denominator == d
+    content, factors = darboux.factorise(J.numerator).content, darboux.factorise(J.numerator)
+    assert [m for _, m in factors.factors] == [2] and content == 1
+
+
+def test_euler_map_solves_the_paper_linear_system():
+    """x~ = phi(x) satisfies the paper's (d-eul) at an exact point."""
+    top = EulerTop(("1", "2", "4"))
+    phi = maps.kahan(top.exact_X, EPS)
+    b = exact_b(top)
+    x = [poly.rational(v) for v in ("1/2", "-3", "2")]
+    y = phi(x)
+    for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+        assert y[i] - x[i] == EPS * b[i] * (y[j] * x[k] + x[j] * y[k])
+
+
+@pytest.mark.parametrize("a, eps", [(("1", "2", "4"), "1/10"), (("3/7", "-5/11", "13/17"), "2/3")])
+def test_euler_darboux_quadrics_against_the_paper(a, eps):
+    top = EulerTop(a)
+    e = poly.rational(eps)
+    phi = maps.kahan(top.exact_X, e)
+    J = darboux.jacobian(phi)
+    c = darboux.square_root(J)
+    x1, x2, x3 = phi.ring.gens()
+    n, d = paper_n_d(x1, x2, x3, *exact_b(top), e)
+    paper_c = darboux.RationalFunction.reduced(n, d**2)
+    assert c == paper_c or c == darboux.RationalFunction.reduced(-n, d**2)
+    basis = darboux.darboux_polynomials(phi, c, 2)
+    assert len(basis) == 3
+    D = paper_D(x1, x2, x3, *exact_b(top), e)
+
+    def in_span(p, vectors):
+        return rank([*vectors, p]) == rank(vectors)
+
+    def rank(ps):
+        mons = sorted({m for p in ps for m in p.monoms()})
+        rows = [[p.coefficient(p.monoms().index(m)) if m in p.monoms() else 0 for m in mons]
+                for p in ps]
+        return darboux.flint.fmpq_mat(rows).rank()
+
+    # D1..D5 and the corrected D6' are Darboux polynomials; the printed D6 is not
+    for k in (0, 1, 2, 3, 4, 6):
+        assert in_span(D[k], basis), f"D{k + 1}"
+    assert not in_span(D[5], basis)
+    # three of them are independent: D1, D2, D3 span the whole space
+    assert rank(D[:3]) == 3 and rank([*D[:5], D[6]]) == 3
+
+
+def test_euler_first_integrals_and_volume_forms():
+    top = EulerTop(("1", "2", "4"))
+    phi = maps.kahan(top.exact_X, EPS)
+    J = darboux.jacobian(phi)
+    basis = darboux.darboux_polynomials(phi, darboux.square_root(J), 2)
+    ints = darboux.first_integrals(basis)
+    assert len(ints) == 2
+    # functionally independent: exact gradients at a rational point have rank 2
+    q = [poly.rational(v) for v in ("1/3", "2", "-1")]
+    grads = [[(f.numerator.derivative(k) * f.denominator - f.numerator
+               * f.denominator.derivative(k))(*q) for k in range(3)] for f in ints]
+    assert darboux.flint.fmpq_mat(grads).rank() == 2
+    pts = orbits.sample_points(3, 4, seed=3)
+    for mu in darboux.volume_densities(basis):
+        assert darboux.is_invariant_density(phi, J, mu, pts)
+    # conserved along floating-point orbits of the map to 1e-12
+    x0 = np.array([[0.7, -0.4, 1.1], [-1.3, 0.2, 0.5]])
+    orbit = orbits.map_orbits(phi, x0, 2000)
+    for f in ints:
+        num = poly.evaluator(f.numerator, 3)(orbit)
+        den = poly.evaluator(f.denominator, 3)(orbit)
+        ratio = num / den
+        assert np.max(np.abs(ratio - ratio[0]) / np.abs(ratio[0])) < 1e-12
+
+
+# -- Clebsch maps ----------------------------------------------------------------------
+
+
+def test_clebsch_maps_solve_the_paper_systems():
+    """phi_X, phi_Y satisfy (x-dcl), (y-dcl) with eps -> -eps: the paper writes the
+    Kahan map of -X, -Y (its inverse), the same up to the direction of time."""
+    c = ClebschSystem()
+    a1, a2, a3 = c.a_exact
+    x = [poly.rational(v) for v in ("1", "-2", "1/2", "3", "1/3", "-1")]
+    e = -EPS
+    for field, paper in ((c.exact_X, True), (c.exact_Y, False)):
+        p1, p2, p3, M1, M2, M3 = x
+        q1, q2, q3, N1, N2, N3 = maps.kahan(field, EPS)(x)
+        s = (lambda v: v) if paper else (lambda v: 1)  # a_i factors appear only in (x-dcl)
+        assert N1 - M1 == e * (a3 - a2) * ((N2 * M3 + M2 * N3) * (1 if paper else 0)
+                                           + (a1 if paper else 1) * (q2 * p3 + p2 * q3))
+        assert q1 - p1 == (e * s(a3) * (N3 * p2 + M3 * q2) - e * s(a2) * (N2 * p3 + M2 * q3))
+        assert q2 - p2 == (e * s(a1) * (N1 * p3 + M1 * q3) - e * s(a3) * (N3 * p1 + M3 * q1))
+
+
+def test_clebsch_jacobian_closed_form_against_exact_derivatives():
+    c = ClebschSystem()
+    phi = maps.kahan(c.exact_Y, EPS)
+    J = darboux.kahan_jacobian(c.exact_Y, phi, EPS)
+    for x in orbits.sample_points(6, 3, seed=5):
+        assert J(*x) == darboux.jacobian_at(phi, x)
+    assert J.denominator == phi.denominator**6
+    # J is not a square, so no Darboux polynomial has a cofactor c with c^2 = J
+    assert darboux.square_root(J) is None
+
+
+@pytest.fixture(scope="module")
+def clebsch_orbits():
+    c = ClebschSystem()
+    x0 = orbits.initial_points(6, 3, seed=0)
+    phi = maps.kahan(c.exact_X, EPS)
+    h = 2 * float(EPS)
+    return {"phi_X": orbits.map_orbits(phi, x0, 1500),
+            "exact": integrators.integrate(c, x0, h, 1500, "dop853"),
+            "rk4": integrators.integrate(c, x0, h, 1500, "rk4")}
+
+
+def test_orbit_relations_phi_x_match_the_exact_flow_and_rk4_has_none(clebsch_orbits):
+    s = {k: orbits.orbit_summary(v) for k, v in clebsch_orbits.items()}
+    assert s["phi_X"]["counts"] == s["exact"]["counts"] == [4, 4, 4]
+    assert s["rk4"]["counts"] == [0, 0, 0]
+    assert s["phi_X"]["gap"] >= 6 and s["exact"]["gap"] >= 6
+
+
+def test_exact_flow_relations_are_the_integrals(clebsch_orbits):
+    """On an orbit of the flow the four relations are f_k - f_k(x0): the integrals
+    lie in the relation space found (an independent closed form)."""
+    orbit = clebsch_orbits["exact"][:, 0]
+    rel = orbits.orbit_relations(orbit)
+    V = orbits.monomial_matrix(orbit, 2)
+    # f_k(x) - f_k(x0) as coefficient vectors over the same monomials
+    f = ClebschSystem().exact_integrals
+    exps = orbits.exponents(6, 2)
+    vals = ClebschSystem().integrals(orbit[0])
+    for k, fk in enumerate(f):
+        v = np.array([float(poly.to_fraction(fk.coefficient(fk.monoms().index(m))))
+                      if m in fk.monoms() else 0.0 for m in exps])
+        v[0] -= vals[k]
+        proj = rel.relations.T @ np.linalg.lstsq(rel.relations.T, v, rcond=None)[0]
+        assert np.linalg.norm(proj - v) < 1e-8 * np.linalg.norm(v)
+        assert np.max(np.abs(V @ v)) < 1e-10
+
+
+# -- two-point conserved quantities ----------------------------------------------------
+
+
+def test_two_point_search_recovers_the_cayley_invariants():
+    """Kahan's map of the linear rotation field is the Cayley transform, which keeps
+    x3 and x1^2 + x2^2 exactly: the search finds these (closed form) and nothing else."""
+    R = poly.ring(("x1", "x2", "x3"))
+    x1, x2, x3 = R.gens()
+    phi = maps.kahan([x2, -x1, 0 * x1], "1/3")
+    found = orbits.two_point_integrals(phi, 2)
+    expect = [x3, x1**2 + x2**2, x3**2]
+    names = ("x1", "x2", "x3", "y1", "y2", "y3")
+    S = poly.ring(names)
+    got = found.polynomials(names)
+    assert len(got) == 3
+    mons = sorted({m for p in [*got, *[q.project_to_context(S) for q in expect]]
+                   for m in p.monoms()})
+    def vec(p):
+        return [p.coefficient(p.monoms().index(m)) if m in p.monoms() else 0 for m in mons]
+    M = darboux.flint.fmpq_mat([vec(p) for p in got])
+    E = darboux.flint.fmpq_mat([*[vec(p) for p in got],
+                                *[vec(q.project_to_context(S)) for q in expect]])
+    assert M.rank() == E.rank() == 3
+    # conserved along a fresh floating-point orbit to 1e-11
+    orbit = orbits.map_orbits(phi, np.array([0.3, -1.2, 0.8]), 500)
+    vals = found.evaluate(orbit[:-1], orbit[1:])
+    assert np.max(np.abs(vals - vals[0])) < 1e-11
+
+
+def test_phi_x_has_no_polynomial_two_point_quantity_of_degree_2():
+    """Recorded finding: modulo constants and the graph relations, no f of degree <= 2
+    in (x, phi(x)) is conserved by phi_X (and the six graph relations are found)."""
+    phi = maps.kahan(ClebschSystem().exact_X, EPS)
+    found = orbits.two_point_integrals(phi, 2)
+    assert found.trivial_dimension == 7 and found.conserved_dimension == 7
+    assert found.quantities == []
+
+
+# -- the command -----------------------------------------------------------------------
+
+
+def test_cli_euler_json(tmp_path):
+    out = tmp_path / "e.json"
+    assert cli.main(["map-invariants", "--system", "euler", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert list(data) == ["system", "map", "eps", "degree", "jacobian", "darboux_dimension",
+                          "darboux_basis", "orbit_quadrics", "gap", "seconds"]
+    assert list(data["jacobian"]) == ["numerator_degree", "denominator_degree", "factors"]
+    assert data["jacobian"]["numerator_degree"] == 8
+    assert data["jacobian"]["denominator_degree"] == 12
+    assert sorted(f["multiplicity"] for f in data["jacobian"]["factors"]) == [-4, 2]
+    assert data["darboux_dimension"] == 3 and data["orbit_quadrics"] == 2
+    assert data["gap"] >= 6
+
+
+@pytest.mark.parametrize("argv, flag", [
+    (["--system", "lagrange"], "--system"), (["--map", "midpoint"], "--map"),
+    (["--map", "kahan-y"], "--map"), (["--degree", "7"], "--degree"),
+    (["--degree", "-1"], "--degree"), (["--degree", "two"], "--degree"),
+    (["--eps", "0"], "--eps"), (["--eps=-1/3"], "--eps"), (["--eps", "abc"], "--eps")])
+def test_cli_bad_input(tmp_path, capsys, argv, flag):
+    out = tmp_path / "bad.json"
+    assert cli.main(["map-invariants", *argv, "--json", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    value = argv[-1].split("=")[-1]
+    assert len(err.splitlines()) == 1 and flag in err and value in err
+    assert not out.exists()
+
+
+def test_parse_accepts_decimal_eps():
+    assert cli_map_invariants.parse("clebsch", "kahan-x", "0", "0.05")[3] == poly.to_fraction(
+        poly.rational("1/20"))
