@@ -151,17 +151,23 @@ class KirchhoffBody:
         return self._eval["integrals"](x)
 
     # the paper's normal form -----------------------------------------------------------
-    def normal_form(self) -> NormalForm:
-        """The map ``z = -(s p, M)``, ``s = sqrt(-mu)``, onto ``ClebschSystem(a = 1/J)``
-        (CONVENTIONS sec. 2). Needs Clebsch's condition with ``mu < 0``."""
+    def normal_form(self) -> "NormalForm":
+        """The linear map onto the paper's normal form (CONVENTIONS sec. 2, both signs
+        of ``mu``): ``z = -(s p, M)`` onto ``ClebschSystem(a)`` when ``mu < 0``, and
+        ``z = (s p, M)`` onto ``ClebschSystem(-a)`` when ``mu > 0``, with ``a = 1/J``
+        and ``s = sqrt(|mu|)``. (``X(-a)`` is Kirchhoff's flow with ``B_i = +a_j a_k``
+        forward in time, so a positive ``mu`` maps too.)"""
         if self.clebsch is None:
             raise ValueError(f"body: J={self.J.tolist()}, m={self.m.tolist()} does not meet "
                              "Clebsch's condition")
-        if not self.clebsch.mu < 0:
-            raise ValueError(f"body: mu = {self.clebsch.mu:g} is not negative; the paper's normal "
-                             "form has no real map for it")
-        return NormalForm(ClebschSystem(tuple(1.0 / self.J)), float(np.sqrt(-self.clebsch.mu)),
-                          self.clebsch.lam)
+        mu = self.clebsch.mu
+        if mu == 0:
+            raise ValueError("body: mu = 0 (isotropic added mass): the impulse decouples and "
+                             "there is no normal form")
+        sign = -1.0 if mu < 0 else 1.0
+        a = 1.0 / self.J
+        return NormalForm(ClebschSystem(tuple(-sign * a)), float(np.sqrt(abs(mu))),
+                          self.clebsch.lam, sign)
 
     @classmethod
     def from_normal_form(cls, a: Sequence[float], mu: float, lam: float) -> KirchhoffBody:
@@ -176,17 +182,20 @@ class KirchhoffBody:
 
 @dataclass(frozen=True)
 class NormalForm:
-    """``z = -(s p, M)`` solves ``dz/dt = X(a)(z)`` when ``x = (p, M)`` solves Kirchhoff's
-    equations of the body; ``lam`` only shifts the energy by ``lam |p|^2 / 2``."""
+    """``z = sign * (s p, M)`` solves ``dz/dt = X(system.a)(z)`` when ``x = (p, M)`` solves
+    Kirchhoff's equations of the body; ``lam`` only shifts the energy by ``lam |p|^2 / 2``.
+    The paper's integrals then read ``f1 = s^2 |p|^2``, ``f2 = s p.M``,
+    ``f4 = F4 = 1/2 (|M|^2 - mu sum a_i p_i^2)`` and ``f3 = -sign * (H - lam |p|^2 / 2)``."""
 
     system: ClebschSystem
     s: float
     lam: float
+    sign: float = -1.0
 
     def to_paper(self, x):
         x = np.asarray(x, dtype=float)
-        return -np.concatenate([self.s * x[..., :3], x[..., 3:]], axis=-1)
+        return self.sign * np.concatenate([self.s * x[..., :3], x[..., 3:]], axis=-1)
 
     def from_paper(self, z):
         z = np.asarray(z, dtype=float)
-        return -np.concatenate([z[..., :3] / self.s, z[..., 3:]], axis=-1)
+        return self.sign * np.concatenate([z[..., :3] / self.s, z[..., 3:]], axis=-1)

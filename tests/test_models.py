@@ -105,31 +105,32 @@ def test_kirchhoff_integrals_conserved_exactly():
     assert body.clebsch is None and body.integral_names == ("p_sq", "p_dot_M", "energy")
 
 
-def test_clebsch_body_round_trip_and_flow_map():
+@pytest.mark.parametrize("mu", [-0.3, 0.3])
+def test_clebsch_body_round_trip_and_flow_map(mu):
     a = np.array([1 / 0.7, 1 / 1.1, 1 / 1.9])
-    body = KirchhoffBody.from_normal_form(a, mu=-0.3, lam=0.9)
+    body = KirchhoffBody.from_normal_form(a, mu=mu, lam=0.9)
     params = clebsch_parameters(body.J, body.m)
     assert params is not None
-    assert params.mu == pytest.approx(-0.3, rel=1e-12) and params.lam == pytest.approx(0.9)
+    assert params.mu == pytest.approx(mu, rel=1e-12) and params.lam == pytest.approx(0.9)
     assert body.integral_names[-1] == "clebsch_F4"
-    for f in body.exact_integrals:  # F4 is an integral of the physical field too
-        assert lie(body.exact_field, f).is_zero() or max(
-            abs(float(poly.to_fraction(c))) for c in lie(body.exact_field, f).coeffs()) < 1e-12
     nf = body.normal_form()
+    # mu < 0: z = -(s p, M) onto X(a); mu > 0: z = (s p, M) onto X(-a)
+    assert nf.sign == (-1.0 if mu < 0 else 1.0)
+    np.testing.assert_allclose(nf.system.a, a if mu < 0 else -a, rtol=1e-15)
     rng = np.random.default_rng(1)
     x = rng.normal(size=(10, 6))
     np.testing.assert_allclose(nf.from_paper(nf.to_paper(x)), x, rtol=1e-15)
-    # z = -(s p, M) carries the physical flow onto X: dz/dt = L dx/dt = X(z).
+    # the map carries the physical flow onto X: dz/dt = L dx/dt = X(z)
     np.testing.assert_allclose(nf.to_paper(body.X(x)), nf.system.X(nf.to_paper(x)),
                                rtol=1e-12, atol=1e-12)
-    # F4 of the body is f4 of the paper, p.M maps to s f2, |p|^2 to f1 / s^2
+    s = np.sqrt(abs(mu))
     z = nf.to_paper(x)
     f = nf.system.integrals(z)
     phys = body.integrals(x)
-    np.testing.assert_allclose(f[:, 0], nf.s**2 * phys[:, 0], rtol=1e-12)
-    np.testing.assert_allclose(f[:, 1], nf.s * phys[:, 1], rtol=1e-12)
+    np.testing.assert_allclose(f[:, 0], s**2 * phys[:, 0], rtol=1e-12)
+    np.testing.assert_allclose(f[:, 1], s * phys[:, 1], rtol=1e-12)
     np.testing.assert_allclose(f[:, 3], phys[:, 3], rtol=1e-12)
-    np.testing.assert_allclose(f[:, 2] + nf.lam * phys[:, 0] / 2, phys[:, 2], rtol=1e-12)
+    np.testing.assert_allclose(-nf.sign * f[:, 2] + 0.9 * phys[:, 0] / 2, phys[:, 2], rtol=1e-12)
 
 
 def test_non_clebsch_body_has_no_normal_form():
