@@ -151,7 +151,7 @@ class KirchhoffBody:
         return self._eval["integrals"](x)
 
     # the paper's normal form -----------------------------------------------------------
-    def normal_form(self) -> "NormalForm":
+    def normal_form(self) -> NormalForm:
         """The linear map onto the paper's normal form (CONVENTIONS sec. 2, both signs
         of ``mu``): ``z = -(s p, M)`` onto ``ClebschSystem(a)`` when ``mu < 0``, and
         ``z = (s p, M)`` onto ``ClebschSystem(-a)`` when ``mu > 0``, with ``a = 1/J``
