@@ -7,7 +7,10 @@
   first one counted as zero is reported, so every answer carries its margin.
 * Two-point conserved quantities ``f(x, phi(x)) = f(phi(x), phi^2(x))``: by
   undetermined coefficients over Q at exact sample points, modulo the trivial
-  ones (constants, and polynomials vanishing on the graph ``y = phi(x)``).
+  ones (constants, and polynomials vanishing on the graph ``y = phi(x)``). None
+  exist for the Clebsch maps; the conserved ratios ``N / D`` are found by
+  ``invariants.two_point``, and ``two_point_summary`` counts the bilinear two-point
+  relations on floating-point orbits (with the gap) that it works with.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import numpy as np
 from invariants import poly
 from invariants.darboux import nullspace
 from invariants.maps import RationalMap
+from invariants.two_point import bilinear_exponents
 
 #: relative singular values below this count as relations
 TOLERANCE = 1e-9
@@ -62,9 +66,32 @@ class OrbitRelations:
 def orbit_relations(orbit: np.ndarray, degree: int = 2,
                     tolerance: float = TOLERANCE) -> OrbitRelations:
     """Independent polynomial relations of degree <= ``degree`` on ``orbit``
-    (``(steps, dim)``). Columns are scaled to unit norm so that the singular values
-    measure relations, not the size of the monomials."""
-    V = monomial_matrix(orbit, degree)
+    (``(steps, dim)``)."""
+    return relations(monomial_matrix(orbit, degree), degree, tolerance)
+
+
+def pair_matrix(orbit: np.ndarray) -> np.ndarray:
+    """``V[n, j] = m_j(x_n, x_{n+1})`` for the bilinear two-point monomials
+    ``1, x_i, y_j, x_i y_j`` (``two_point.bilinear_exponents``)."""
+    x = np.asarray(orbit, dtype=float)
+    z = np.concatenate([x[:-1], x[1:]], axis=-1)
+    exps = np.array(bilinear_exponents(x.shape[-1]))
+    return np.prod(z[..., None, :] ** exps, axis=-1)
+
+
+def two_point_summary(orbit_batch: np.ndarray, tolerance: float = TOLERANCE) -> dict:
+    """Bilinear two-point relations ``r(x_n, x_{n+1}) = 0`` on each orbit of a batch
+    ``(steps, batch, dim)`` (the graph relations of the map included), with the gap."""
+    results = [relations(pair_matrix(orbit_batch[:, b]), 2, tolerance)
+               for b in range(orbit_batch.shape[1])]
+    gaps = [r.gap for r in results if r.gap is not None]
+    return {"counts": [r.count for r in results], "gap": min(gaps) if gaps else None}
+
+
+def relations(V: np.ndarray, degree: int, tolerance: float = TOLERANCE) -> OrbitRelations:
+    """The null space of a sample matrix ``V[s, j] = m_j(sample s)``, decided by the
+    relative singular values. Columns are scaled to unit norm so that the singular
+    values measure relations, not the size of the monomials."""
     if V.shape[0] < V.shape[1]:
         raise ValueError(f"orbit: {V.shape[0]} points cannot decide {V.shape[1]} coefficients")
     scale = np.linalg.norm(V, axis=0)

@@ -3,7 +3,9 @@
 The brute-force Darboux method (exact Jacobian, its factors over Q, Darboux
 polynomials for the cofactor ``c`` with ``c^2 = J``) and the data-driven route
 (polynomial relations of degree <= 2 on floating-point orbits, decided by a
-singular-value gap that is reported).
+singular-value gap that is reported), and the two-point conserved ratios
+``N(x, x~) / D(x, x~)`` of bidegree <= (1, 1), printed in the table only (the JSON
+document keeps the keys of the issue).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import sys
 import time
 from fractions import Fraction
 
-from invariants import darboux, maps, orbits, poly
+from invariants import darboux, maps, orbits, poly, two_point
 from models import ClebschSystem, EulerTop
 from plugin.output import check_writable, write_json
 
@@ -135,12 +137,45 @@ def table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def two_point_lines(system: str, map_name: str, eps: Fraction, steps: int = 2000,
+                    points: int = 24, seed: int = 0) -> list[str]:
+    """The two-point conserved ratios of the map, each checked exactly over Q at
+    ``points`` rational points, and the bilinear two-point relations on its
+    floating-point orbits (with the singular-value gap)."""
+    t0 = time.perf_counter()
+    _, field = field_of(system, map_name)
+    phi = maps.kahan(field, poly.rational(eps))
+    found = two_point.search(phi, seed=seed)
+    pts = orbits.sample_points(phi.dim, points, seed=seed + 1)
+    for r in found.ratios:
+        two_point.verify(phi, r, pts)
+    rank = two_point.independent_count(phi, found.ratios, pts[0])
+    x0 = orbits.initial_points(phi.dim, seed=seed)
+    pairs = orbits.two_point_summary(orbits.map_orbits(phi, x0, steps))
+    gap = "n/a" if pairs["gap"] is None else f"{pairs['gap']:.1f} decades"
+    kernel = sorted(set(found.orbit_relations))
+    state = phi.ring.names()
+    names = (*state, *(f"{v}~" for v in state))
+    lines = [f"  bilinear two-point relations r(x, x~) = 0 on each orbit: {min(pairs['counts'])} "
+             f"(singular-value gap {gap}); exactly, over F_p: {found.graph_relations} of the "
+             f"graph + {', '.join(map(str, kernel))} of the orbit",
+             f"  two-point conserved ratios N(x, x~)/D(x, x~) of bidegree <= (1, 1): "
+             f"{len(found.ratios)} ({rank} functionally independent), each exact at {len(pts)} "
+             f"rational points; {time.perf_counter() - t0:.2f} s"]
+    lines.extend(f"    note: {n}" for n in dict.fromkeys(found.notes))
+    for k, r in enumerate(found.ratios, 1):
+        num, den = r.polynomials(names)
+        lines.append(f"    I{k} = ({num}) / ({den})")
+    return lines
+
+
 def run(args) -> int:
     system, map_name, degree, eps = parse(args.system, args.map, args.degree, args.eps)
     if args.json:
         check_writable(args.json, "--json")
     result = analyse(system, map_name, degree, eps)
     print(table(result), file=sys.stdout)
+    print("\n".join(two_point_lines(system, map_name, eps)), file=sys.stdout)
     if args.json:
         write_json(args.json, result)
     return 0

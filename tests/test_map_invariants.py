@@ -6,12 +6,13 @@ or from independent computations (exact derivatives at a point, the paper's
 linear systems, DOP853 orbits)."""
 
 import json
+from fractions import Fraction
 
 import numpy as np
 import pytest
 
 import integrators
-from invariants import darboux, maps, orbits, poly
+from invariants import darboux, maps, orbits, poly, two_point
 from models import ClebschSystem, EulerTop, euler_top
 from plugin import cli, cli_map_invariants
 
@@ -232,6 +233,127 @@ def test_phi_x_has_no_polynomial_two_point_quantity_of_degree_2():
     found = orbits.two_point_integrals(phi, 2)
     assert found.trivial_dimension == 7 and found.conserved_dimension == 7
     assert found.quantities == []
+
+
+# -- two-point conserved ratios N(x, x~) / D(x, x~) ----------------------------------
+
+
+@pytest.fixture(scope="module", params=["X", "Y"])
+def clebsch_ratios(request):
+    c = ClebschSystem()
+    phi = maps.kahan(c.exact_X if request.param == "X" else c.exact_Y, EPS)
+    return request.param, phi, two_point.search(phi)
+
+
+def test_two_point_ratios_are_exact_identities(clebsch_ratios):
+    """Each ratio found over F_p satisfies N(x, y) D(y, z) = N(y, z) D(x, y), y = phi x,
+    z = phi y, exactly over Q at 24 rational points (a randomised identity test; the
+    search never saw these points: it ran on orbits mod p)."""
+    _, phi, found = clebsch_ratios
+    assert len(found.ratios) == 2
+    for r in found.ratios:
+        N, D = r.polynomials()
+        values = set()
+        for x in orbits.sample_points(6, 24, seed=101):
+            y = phi(x)
+            z = phi(y)
+            assert N(*x, *y) * D(*y, *z) == N(*y, *z) * D(*x, *y)
+            values.add(N(*x, *y) / D(*x, *y))
+        assert len(values) > 1  # not a constant on the graph
+
+
+def test_two_point_ratios_conserved_on_fresh_float_orbits(clebsch_ratios):
+    """Fresh initial points, floating-point orbits of the exact map: each ratio is
+    constant to 1e-11 relative; and the ratios are functionally independent (exact
+    gradients of I(x) = f(x, phi x) at a rational point)."""
+    _, phi, found = clebsch_ratios
+    x0 = np.random.default_rng(2024).uniform(-0.8, 0.8, (4, 6))
+    orbit = orbits.map_orbits(phi, x0, 1000)
+    for r in found.ratios:
+        f = r.evaluate(orbit[:-1], orbit[1:])
+        assert np.all(np.isfinite(f))
+        assert np.max(np.abs(f - f[0]) / np.abs(f[0])) < 1e-11
+    x = orbits.sample_points(6, 1, seed=5)[0]
+    assert two_point.independent_count(phi, found.ratios, x) == 2
+
+
+def test_two_point_relations_float_count_matches_exact(clebsch_ratios):
+    """The bilinear two-point relations on floating-point orbits (rank by the gap)
+    number the graph relations (the 6 Kahan equations) plus the orbit relations the
+    exact search found over F_p."""
+    name, phi, found = clebsch_ratios
+    assert found.graph_relations == 6 and set(found.orbit_relations) == {11}
+    assert found.union == 24 and found.pair_space == 20
+    s = orbits.two_point_summary(orbits.map_orbits(phi, orbits.initial_points(6, 3, seed=3),
+                                                   800))
+    assert s["counts"] == [17, 17, 17] and s["gap"] >= 6
+
+
+def test_phi_x_ratio_of_antisymmetric_forms():
+    """One ratio of phi_X is a quotient of forms antisymmetric under x <-> x~ (sums of
+    p_i M~_i - M_i p~_i): checked at rational points, and along an exact orbit."""
+    phi = maps.kahan(ClebschSystem().exact_X, EPS)
+    ratio = next(r for r in two_point.search(phi).ratios if r.numerator[0] == 0)
+    N, D = ratio.polynomials()
+    for x in orbits.sample_points(12, 5, seed=9):
+        for P in (N, D):
+            assert P(*x) == -P(*x[6:], *x[:6])
+    o = phi.orbit([poly.rational(v) for v in ("1/2", "-1", "1/3", "2", "1/5", "-1/2")], 3)
+    vals = [N(*o[k], *o[k + 1]) / D(*o[k], *o[k + 1]) for k in range(3)]
+    assert vals[0] == vals[1] == vals[2]
+
+
+@pytest.mark.parametrize("field", ["X", "Y"])
+def test_two_point_ratios_continuum_limit(field):
+    """Closed forms from the flow. The ratio with a constant term is (1 + eps^2 q) / B:
+    its non-constant numerator coefficients scale by exactly 1/4 from eps = 1/10 to
+    1/20, B does not change, and B(x, x) is a combination of the integrals f1..f4.
+    The antisymmetric ratio does not depend on eps; with w_i / (2 eps) -> p_i dM_i/dt -
+    M_i dp_i/dt its limit g / h is a first integral of the flow: X(g) h = g X(h)."""
+    c = ClebschSystem()
+    X = c.exact_X if field == "X" else c.exact_Y
+    found = [two_point.search(maps.kahan(X, e)).ratios for e in (EPS, EPS / 2)]
+    R = poly.ring(poly.STATE)
+    x = R.gens()
+    one = R.from_dict({(0,) * 6: 1})
+    const = [next(r for r in rs if r.numerator[0] != 0) for rs in found]
+    assert const[0].denominator == const[1].denominator
+    assert const[0].numerator[0] == const[1].numerator[0] == 1
+    assert all(b == a / 4 for a, b in zip(const[0].numerator[1:], const[1].numerator[1:]))
+    B = const[0].polynomials()[1].compose(*x, *x, ctx=R)
+    cand = [*c.exact_integrals, one]
+    mons = sorted({m for q in [B, *cand] for m in q.monoms()})
+
+    def vec(q):
+        return [q.coefficient(q.monoms().index(m)) if m in q.monoms() else 0 for m in mons]
+
+    assert darboux.flint.fmpq_mat([vec(q) for q in cand]).rank() == \
+        darboux.flint.fmpq_mat([vec(q) for q in [*cand, B]]).rank()
+    anti = [next(r for r in rs if r.numerator[0] == 0) for rs in found]
+    assert anti[0] == anti[1]
+    # w_i(x, x + h X) / h at first order: p_i X_{M_i} - M_i X_{p_i}
+    lim = [r.polynomials()[k].compose(*x, *[x[i] + X[i] for i in range(6)], ctx=R)
+           for r in anti[:1] for k in (0, 1)]
+    g, h = lim
+
+    def lie(f):
+        return sum((X[k] * f.derivative(k) for k in range(6)), R.from_dict({}))
+
+    assert not g.is_zero() and not h.is_zero()
+    assert lie(g) * h == g * lie(h)
+
+
+def test_rational_reconstruction():
+    p = two_point.PRIME
+    for f in (Fraction(3, 7), Fraction(-14763, 3893), Fraction(-8931, 8475775), Fraction(0)):
+        a = f.numerator * pow(f.denominator, -1, p) % p
+        assert two_point.rational_reconstruction(a) == f
+
+
+def test_two_point_search_needs_five_orbits():
+    phi = maps.kahan(EulerTop().exact_X, EPS)
+    with pytest.raises(ValueError, match="orbits"):
+        two_point.search(phi, orbits=4)
 
 
 # -- the command -----------------------------------------------------------------------

@@ -1,0 +1,338 @@
+"""Two-point conserved ratios of a rational map, found on orbits over a prime field.
+
+A two-point quantity is ``f(x, y)`` evaluated at ``y = phi(x)``; it is conserved
+when ``f(x, phi x) = f(phi x, phi^2 x)``. Here ``f = N / D`` with ``N, D`` of
+bidegree <= (1, 1): ``1, x_i, y_j, x_i y_j``. Polynomial ``f`` of low degree give
+nothing for the Clebsch maps (orbits.two_point_integrals); ratios do.
+
+The search is data-driven but exact: orbits of ``phi`` over ``F_p`` (p = 2^61 - 1)
+replace floating-point orbits, so every rank is exact and no tolerance is chosen.
+
+1. ``K_o``: the relations among the two-point monomials on orbit ``o`` (an exact
+   null space), taken modulo the graph relations ``G`` (those holding on every pair
+   ``(x, phi x)``; for a Kahan map the n Kahan equations).
+2. A conserved ratio with value ``c_o`` on orbit ``o`` puts ``N - c_o D`` in every
+   ``K_o``: its pair ``W = span(N, D)`` meets each ``K_o`` in a line, so ``W`` lies in
+   ``T = cap_{i<j} (K_i + K_j)``. With ``S_i = K_i cap T`` and ``T = S_1 + S_2`` direct,
+   orbit 3 defines ``L_3: S_1 -> S_2`` (``s + L_3 s`` in ``S_3``) and orbit 4 ``L_4``;
+   a pair meets ``S_1`` in an eigenvector of ``L_4 L_3^-1``, and is ``span(s, L_3 s)``.
+   Every candidate is kept only if it meets the kernel of every orbit in a line.
+3. The pair's reduced echelon basis is lifted to Q by rational reconstruction and
+   then checked exactly over Q at rational points (``verify``): the search proposes,
+   exact arithmetic decides.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import random
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from fractions import Fraction
+from functools import cached_property
+
+import flint
+import numpy as np
+
+from invariants import poly
+from invariants.maps import RationalMap
+
+#: a Mersenne prime: exact linear algebra in one machine word
+PRIME = 2**61 - 1
+
+
+def bilinear_exponents(n: int) -> list[tuple[int, ...]]:
+    """Exponents in ``(x, y)`` (2n variables) of ``1, x_i, y_j, x_i y_j``."""
+    unit = [tuple(int(k == i) for k in range(2 * n)) for i in range(2 * n)]
+    prods = [tuple(a + b for a, b in zip(unit[i], unit[n + j]))
+             for i in range(n) for j in range(n)]
+    return [(0,) * (2 * n), *unit, *prods]
+
+
+def _values(x: Sequence[int], y: Sequence[int], p: int) -> list[int]:
+    """The bilinear monomials at ``(x, y)`` mod p, in the order of ``bilinear_exponents``."""
+    return [1, *x, *y, *(a * b % p for a in x for b in y)]
+
+
+# -- linear algebra over F_p -----------------------------------------------------------
+
+
+def _null(rows: list[list[int]], ncols: int, p: int) -> list[list[int]]:
+    """Basis of ``{v : rows . v = 0}``."""
+    if not rows:
+        return [[int(i == j) for i in range(ncols)] for j in range(ncols)]
+    ns, nullity = flint.nmod_mat(rows, p).nullspace()
+    return [[int(ns[i, j]) for i in range(ncols)] for j in range(nullity)]
+
+
+def _echelon(vectors: list[list[int]], p: int) -> list[list[int]]:
+    """Reduced echelon basis of the span (pivots scaled to 1)."""
+    if not vectors:
+        return []
+    R, rank = flint.nmod_mat(vectors, p).rref()
+    return [[int(R[i, j]) for j in range(R.ncols())] for i in range(rank)]
+
+
+def _intersect(a: list, b: list, ncols: int, p: int) -> list[list[int]]:
+    return _null(_null(a, ncols, p) + _null(b, ncols, p), ncols, p)
+
+
+def _solve(basis: list[list[int]], vectors: list[list[int]], p: int) -> flint.nmod_mat:
+    """Coordinates (rows) of ``vectors`` in the independent ``basis`` (all in its span)."""
+    B = flint.nmod_mat(basis, p)
+    cols = _pivots(_echelon(basis, p))
+    square = flint.nmod_mat([[row[j] for j in cols] for row in basis], p)
+    rhs = flint.nmod_mat([[v[j] for j in cols] for v in vectors], p)
+    coords = rhs * square.inv()
+    if coords * B != flint.nmod_mat(vectors, p):
+        raise ArithmeticError("two-point search: a vector is not in the span")
+    return coords
+
+
+def _pivots(echelon: list[list[int]]) -> list[int]:
+    return [next(j for j, v in enumerate(row) if v) for row in echelon]
+
+
+def rational_reconstruction(a: int, p: int = PRIME) -> Fraction:
+    """The fraction ``r / s`` with ``|r|, |s| <= sqrt(p/2)`` and ``r = a s`` mod p
+    (extended Euclid, stopped half-way)."""
+    bound = math.isqrt(p // 2)
+    r0, r1, s0, s1 = p, a % p, 0, 1
+    while r1 > bound:
+        q = r0 // r1
+        r0, r1, s0, s1 = r1, r0 - q * r1, s1, s0 - q * s1
+    if s1 == 0 or abs(s1) > bound:
+        raise ArithmeticError(f"rational reconstruction failed for {a} mod {p}")
+    return Fraction(r1, s1)
+
+
+# -- the map over F_p ------------------------------------------------------------------
+
+
+class _ModularMap:
+    """``phi`` reduced mod p: its exact numerators and denominator evaluated at
+    integer points, the rational results reduced."""
+
+    def __init__(self, phi: RationalMap, p: int):
+        if phi.ring.nvars() != phi.dim:
+            raise ValueError("phi: substitute the extra generators (eps, parameters) first")
+        self.phi, self.p = phi, p
+
+    def _reduce(self, q: flint.fmpq) -> int:
+        return int(q.p) * pow(int(q.q), -1, self.p) % self.p
+
+    def __call__(self, x: Sequence[int]) -> list[int]:
+        z = [flint.fmpz(v) for v in x]
+        d = self._reduce(self.phi.denominator(*z))
+        if d == 0:
+            raise ZeroDivisionError("phi is singular at this point mod p")
+        inv = pow(d, -1, self.p)
+        return [self._reduce(q(*z)) * inv % self.p for q in self.phi.numerators]
+
+    def orbit(self, x0: Sequence[int], steps: int) -> list[list[int]]:
+        out = [list(x0)]
+        for _ in range(steps):
+            out.append(self(out[-1]))
+        return out
+
+
+# -- results ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TwoPointRatio:
+    """``f(x, y) = N(x, y) / D(x, y)`` over the monomials ``bilinear_exponents(dim)``
+    (exact coefficients); conserved means ``f(x, phi x) = f(phi x, phi^2 x)``."""
+
+    numerator: tuple  # fmpq coefficients
+    denominator: tuple
+    dim: int
+
+    @cached_property
+    def exponents(self) -> list:
+        return bilinear_exponents(self.dim)
+
+    def polynomials(self, names: Sequence[str] | None = None) -> tuple:
+        """``(N, D)`` as polynomials in ``(x, y)``; default names ``x1.. , y1..``."""
+        names = names or (*(f"x{i + 1}" for i in range(self.dim)),
+                          *(f"y{i + 1}" for i in range(self.dim)))
+        R = poly.ring(names)
+        return tuple(R.from_dict({m: c for m, c in zip(self.exponents, v) if c != 0})
+                     for v in (self.numerator, self.denominator))
+
+    def __str__(self) -> str:
+        n, d = self.polynomials()
+        return f"({n}) / ({d})"
+
+    @cached_property
+    def _evaluator(self):
+        return poly.evaluator(list(self.polynomials()), 2 * self.dim)
+
+    def evaluate(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Floating-point values at pairs ``(x, y)`` of shape ``(..., dim)``."""
+        nd = self._evaluator(np.concatenate([x, y], axis=-1))
+        return nd[..., 0] / nd[..., 1]
+
+    def on_graph(self, phi: RationalMap) -> tuple:
+        """``I(x) = f(x, phi(x))`` as ``(numerator, denominator)`` polynomials in the
+        state: ``y`` enters with degree <= 1, so ``d(x) N(x, phi x)`` is polynomial."""
+        R = phi.ring
+        one = R.from_dict({(0,) * R.nvars(): 1})
+        out = []
+        for vec in (self.numerator, self.denominator):
+            acc = R.from_dict({})
+            for m, c in zip(self.exponents, vec):
+                if c == 0:
+                    continue
+                term = R.from_dict({(0,) * R.nvars(): c})
+                for i, e in enumerate(m[: self.dim]):
+                    term *= R.gens()[i] ** e
+                ys = [j for j, e in enumerate(m[self.dim:]) if e]
+                term *= phi.numerators[ys[0]] if ys else phi.denominator * one
+                acc += term
+            out.append(acc)
+        return tuple(out)
+
+
+@dataclass(frozen=True)
+class TwoPointSearch:
+    """What the search found and the exact dimensions it went through (all mod p)."""
+
+    ratios: list
+    monomials: int  # size of the bilinear basis
+    graph_relations: int  # relations on every pair (x, phi x)
+    orbit_relations: list  # per orbit, modulo the graph relations
+    union: int  # dimension of the sum of the orbit kernels (mod graph)
+    pair_space: int  # dim T (mod graph)
+    candidates: int
+    orbits: int
+    seconds: float
+    notes: list = field(default_factory=list)
+
+
+def search(phi: RationalMap, orbits: int = 8, seed: int = 0, p: int = PRIME) -> TwoPointSearch:
+    """Conserved ratios ``N / D`` of bidegree <= (1, 1) (see the module docstring)."""
+    t0 = time.perf_counter()
+    if orbits < 5:
+        raise ValueError(f"orbits: need at least 5 (4 to build, 1 to check), got {orbits}")
+    n = phi.dim
+    ncols = len(bilinear_exponents(n))
+    fp = _ModularMap(phi, p)
+    rng = random.Random(seed)
+
+    def point():
+        return [rng.randrange(p) for _ in range(n)]
+
+    graph = _echelon(_null([_values(x, fp(x), p) for x in (point() for _ in range(ncols + 10))],
+                           ncols, p), p)
+    # coordinates modulo the graph relations: drop their pivot columns
+    gpiv = _pivots(graph)
+    keep = [j for j in range(ncols) if j not in gpiv]
+
+    def reduce(v):
+        v = list(v)
+        for row, j in zip(graph, gpiv):
+            if v[j]:
+                c = v[j]
+                v = [(a - c * b) % p for a, b in zip(v, row)]
+        return [v[j] for j in keep]
+
+    m = len(keep)
+    kernels = []
+    for _ in range(orbits):
+        o = fp.orbit(point(), ncols + 20)
+        K = _null([_values(o[k], o[k + 1], p) for k in range(len(o) - 1)], ncols, p)
+        kernels.append(_echelon([reduce(v) for v in K], p))
+    union = len(_echelon([v for K in kernels for v in K], p))
+    build = kernels[:4]
+    complements = []
+    for i, j in itertools.combinations(range(len(build)), 2):
+        complements += _null(build[i] + build[j], m, p)
+    T = _echelon(_null(complements, m, p), p)
+    S = [_echelon(_intersect(K, T, m, p), p) for K in build]
+    notes, ratios, candidates = [], [], 0
+    if not T or len(S[0]) + len(S[1]) != len(T) or _intersect(S[0], S[1], m, p):
+        notes.append("orbit kernels do not split the pair space: families larger than "
+                     "pairs are not separated by this search")
+    else:
+        k = len(S[0])
+        C12 = _solve(T, S[0] + S[1], p).inv()  # T-coordinates -> (S1 | S2) coordinates
+
+        def link(Sk):  # L with s L = (S2 part) for s + (S2 part) in Sk
+            ab = _solve(T, Sk, p) * C12
+            A = flint.nmod_mat([[int(ab[i, j]) for j in range(k)] for i in range(k)], p)
+            B = flint.nmod_mat([[int(ab[i, j]) for j in range(k, 2 * k)] for i in range(k)], p)
+            return A.inv() * B
+
+        try:
+            L3, L4 = link(S[2]), link(S[3])
+            E = L4 * L3.inv()
+        except ZeroDivisionError:  # orbit 3 or 4 kernels meet S_1 or S_2: no graph map
+            notes.append("orbit kernels 3, 4 are degenerate: rerun with another seed")
+            return TwoPointSearch([], ncols, len(graph), [len(K) for K in kernels], union,
+                                  len(T), 0, orbits, time.perf_counter() - t0, notes)
+        S1, S2 = flint.nmod_mat(S[0], p), flint.nmod_mat(S[1], p)
+        _, factors = E.charpoly().factor()
+        for f, mult in factors:
+            if f.degree() != 1:
+                continue
+            lam = int(-f.coeffs()[0]) % p
+            ident = flint.nmod_mat(k, k, [int(i == j) * lam for i in range(k) for j in range(k)], p)
+            ns, dim = (E - ident).transpose().nullspace()
+            for c in range(dim):
+                candidates += 1
+                s = flint.nmod_mat([[int(ns[i, c]) for i in range(k)]], p)
+                W = _echelon([[int(v) for v in (s * S1).entries()],
+                              [int(v) for v in (s * L3 * S2).entries()]], p)
+                if len(W) == 2 and all(len(_intersect(K, W, m, p)) == 1 for K in kernels):
+                    ratios.append(_lift(W, keep, ncols, p, n))
+            if mult > 1:
+                notes.append("a repeated eigenvalue: a larger family may be present")
+    return TwoPointSearch(ratios, ncols, len(graph), [len(K) for K in kernels], union, len(T),
+                          candidates, orbits, time.perf_counter() - t0, notes)
+
+
+def _lift(W, keep, ncols, p, n) -> TwoPointRatio:
+    """The echelon pair over F_p as exact rationals: first row over second, so the
+    ratio is the first row's value in units of the second."""
+    rows = []
+    for row in W:
+        full = [flint.fmpq(0)] * ncols
+        for j, v in zip(keep, row):
+            if v:
+                f = rational_reconstruction(v, p)
+                full[j] = flint.fmpq(f.numerator, f.denominator)
+        rows.append(tuple(full))
+    return TwoPointRatio(rows[0], rows[1], n)
+
+
+def verify(phi: RationalMap, ratio: TwoPointRatio, points: Sequence) -> int:
+    """``N(x, y) D(y, z) = N(y, z) D(x, y)`` with ``y = phi x, z = phi y``, exactly over
+    Q at each rational point; returns the number of points, raises on a failure."""
+    num, den = ratio.polynomials()
+    for x in points:
+        q = [poly.rational(v) for v in x]
+        y = phi(q)
+        z = phi(y)
+        lhs = num(*q, *y) * den(*y, *z)
+        rhs = num(*y, *z) * den(*q, *y)
+        if lhs != rhs:
+            raise ArithmeticError(f"ratio {ratio} is not conserved at x = {list(map(str, q))}")
+    return len(points)
+
+
+def independent_count(phi: RationalMap, ratios: Sequence[TwoPointRatio], x: Sequence) -> int:
+    """Rank at the rational point ``x`` of the exact gradients of ``I_k(x) = f_k(x, phi x)``:
+    the number of functionally independent quantities (a lower bound; generic ``x``)."""
+    if not ratios:
+        return 0
+    q = [poly.rational(v) for v in x]
+    rows = []
+    for r in ratios:
+        a, b = r.on_graph(phi)
+        av, bv = a(*q), b(*q)
+        rows.append([(a.derivative(k)(*q) * bv - av * b.derivative(k)(*q)) / bv**2
+                     for k in range(phi.dim)])
+    return flint.fmpq_mat(rows).rank()
