@@ -1,1 +1,404 @@
-"""Steppers: Kahan, Lie-Poisson splittings, P2 splitting and the methods to compare with."""
+"""Steppers: Kahan, Lie-Poisson splittings, P2 splitting and the methods to compare with.
+
+``integrate(system, x0, h, steps, method, record_every=1)`` (contract) runs a
+``models`` system (``ClebschSystem``, ``EulerTop``, ``KirchhoffBody``);
+``integrate_rigid`` adds the pose of a physical body. Methods are data
+(:data:`SPECS`): a kind, the field it discretises, and for the splittings the
+composition (``tables.COMPOSITIONS``) of the symmetric basic step. The default path
+runs the native loops of ``integrators._native``; ``backend="numpy"`` runs the
+reference of ``integrators.reference``.
+"""
+
+from __future__ import annotations
+
+import numbers
+import os
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+
+from integrators import reference as ref
+from integrators import structure, tables
+from integrators.reference import SingularStepError
+from models.clebsch import ClebschSystem
+from models.euler_top import EulerTop
+from models.kirchhoff import KirchhoffBody
+
+try:
+    from integrators import _native
+except ImportError:  # pragma: no cover - the source tree without a build
+    _native = None
+
+__all__ = ["METHODS", "SPECS", "MethodSpec", "SingularStepError", "integrate",
+           "integrate_rigid", "kahan_step", "RIGID_METHODS"]
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """``kind``: kahan, splitting (Lie-Poisson, under P1), p2 (under P2), midpoint, rk,
+    dop853, mpmath; ``field``: X or Y; ``composition``: a key of
+    ``tables.COMPOSITIONS``; ``order``: the order the tests check."""
+
+    kind: str
+    field: str = "X"
+    composition: str = "strang"
+    order: int | None = None
+    clebsch_only: bool = False
+
+
+SPECS = {
+    "kahan": MethodSpec("kahan", order=2),
+    "kahan-y": MethodSpec("kahan", "Y", order=2, clebsch_only=True),
+    "splitting": MethodSpec("splitting", order=2),
+    "splitting4": MethodSpec("splitting", composition=tables.ORDER4, order=4),
+    "p2-splitting": MethodSpec("p2", order=2, clebsch_only=True),
+    "p2-splitting4": MethodSpec("p2", composition=tables.ORDER4, order=4, clebsch_only=True),
+    "y-splitting": MethodSpec("splitting", "Y", order=2, clebsch_only=True),
+    "midpoint": MethodSpec("midpoint", order=2),
+    "rk4": MethodSpec("rk", order=4),
+    "dop853": MethodSpec("dop853"),
+    "mpmath": MethodSpec("mpmath"),
+}
+#: The method names (contract).
+METHODS = tuple(SPECS)
+#: Methods ``integrate_rigid`` accepts: the exact SE(3) lift of the Lie-Poisson splitting,
+#: and one-step methods whose pose is rebuilt by the Cayley update.
+RIGID_METHODS = ("splitting", "splitting4", "kahan", "midpoint", "rk4", "p2-splitting",
+                 "p2-splitting4")
+
+_NATIVE_KIND = {"kahan": "KAHAN", "midpoint": "MIDPOINT", "rk": "RK4"}
+
+
+# -- input checks ---------------------------------------------------------------------
+
+
+def _spec(method) -> MethodSpec:
+    if method not in SPECS:
+        raise ValueError(f"method: unknown method {method!r}; known: {', '.join(METHODS)}")
+    return SPECS[method]
+
+
+def _check_run(h, steps, record_every) -> tuple[float, int, int]:
+    if isinstance(h, bool) or not isinstance(h, numbers.Real):
+        raise ValueError(f"h: expected a real number, got {h!r}")
+    h = float(h)
+    if not np.isfinite(h) or h == 0.0:
+        raise ValueError(f"h: must be finite and nonzero, got {h!r}")
+    for name, v, low in (("steps", steps, 0), ("record_every", record_every, 1)):
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < low:
+            raise ValueError(f"{name}: expected an integer >= {low}, got {v!r}")
+    return h, int(steps), int(record_every)
+
+
+def _check_state(x0, dim: int, name: str = "x0") -> np.ndarray:
+    try:
+        x = np.array(x0, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: not an array of numbers: {x0!r}") from exc
+    if x.ndim not in (1, 2) or x.shape[-1] != dim:
+        raise ValueError(f"{name}: expected shape ({dim},) or (batch, {dim}), got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"{name}: contains NaN or inf: {x0!r}")
+    return x
+
+
+def _check_system(system, spec: MethodSpec, method: str):
+    if not isinstance(system, (ClebschSystem, EulerTop, KirchhoffBody)):
+        raise ValueError(f"system: {system!r} is not a ClebschSystem, EulerTop or KirchhoffBody")
+    if not spec.clebsch_only or isinstance(system, ClebschSystem):
+        return
+    if spec.kind == "p2" and isinstance(system, KirchhoffBody):
+        if system.clebsch is not None and system.clebsch.mu != 0:
+            return  # run in the paper's normal form
+        raise ValueError(f"method: {method!r} needs a body in Clebsch's case with mu != 0 "
+                         f"(the bracket P2 lives in the paper's normal form), not {system!r}")
+    raise ValueError(f"method: {method!r} applies only to a ClebschSystem "
+                     f"(it needs the field Y or the bracket P2), not to {system!r}")
+
+
+def _threads(batch: int, threads: int | None) -> int:
+    if threads is not None:
+        return max(1, int(threads))
+    return min(2, os.cpu_count() or 1) if batch >= 16 else 1
+
+
+# -- the one interface ----------------------------------------------------------------
+
+
+def integrate(system, x0, h, steps, method, record_every=1, *, backend="auto", threads=None):
+    """The recorded states ``x_0, x_r, x_2r, ...`` (``r = record_every``) of ``method``
+    with step ``h`` (negative: backwards) for ``steps`` steps: shape
+    ``(1 + steps // record_every, dim)``, or ``(n, batch, dim)`` for ``x0`` of shape
+    ``(batch, dim)``.
+
+    ``backend``: ``"auto"`` (native loops where they exist), ``"native"`` or
+    ``"numpy"`` (the reference); ``threads``: for native batches (default: both cores).
+    """
+    spec = _spec(method)
+    _check_system(system, spec, method)
+    h, steps, every = _check_run(h, steps, record_every)
+    x = _check_state(x0, system.dim)
+    if backend not in ("auto", "native", "numpy"):
+        raise ValueError(f"backend: expected 'auto', 'native' or 'numpy', got {backend!r}")
+    if isinstance(system, KirchhoffBody) and spec.kind == "p2":
+        nf = _normal_form(system)  # z = sign (s p, M) follows the paper's X(+-a)
+        z = integrate(nf.system, nf.to_paper(x), h, steps, method, every, backend=backend,
+                      threads=threads)
+        return nf.from_paper(z)
+    single = x.ndim == 1
+    xb = x[None] if single else x
+    nrec = 1 + steps // every
+    times = h * every * np.arange(nrec)
+
+    if spec.kind == "dop853":
+        out = ref.dop853(system.X, xb, times)
+    elif spec.kind == "mpmath":
+        terms = structure.quadratic_terms(structure.exact_field(system))
+        out = np.array([[[float(v) for v in s] for s in ref.taylor_reference(terms, xi, times)]
+                        for xi in xb]).transpose(1, 0, 2).reshape(nrec, len(xb), system.dim)
+    else:
+        native = _native is not None and backend != "numpy"
+        if backend == "native" and _native is None:
+            raise ValueError("backend: the native module integrators._native is not built")
+        if native or spec.kind in ("splitting", "p2"):
+            out = _run_six(system, spec, xb, h, steps, every, native, _threads(len(xb), threads))
+        else:
+            F, DF = structure.numeric_field(system, spec.field)
+            out = _loop(_reference_step(spec, F, DF, system.dim), xb, h, steps, every)
+    return out[:, 0] if single else out
+
+
+def _loop(step, x, h, steps, every):
+    out = np.empty((1 + steps // every, *x.shape))
+    out[0] = x
+    for s in range(1, steps + 1):
+        x = step(x, h)
+        if s % every == 0:
+            out[s // every] = x
+    return out
+
+
+def _reference_step(spec: MethodSpec, F, DF, dim):
+    if spec.kind == "kahan":
+        affine = ref.affine_part(F, DF, dim)
+        return lambda x, h: ref.kahan_step(F, DF, x, h, affine)
+    if spec.kind == "midpoint":
+        return lambda x, h: ref.midpoint_step(F, DF, x, h)
+    tableau = tables.TABLEAUS["rk4"]
+    return lambda x, h: ref.rk_step(F, x, h, tableau)
+
+
+def _run_six(system, spec, xb, h, steps, every, native, threads):
+    """Methods that run on the 6-dim Kirchhoff-type state (the Euler top embedded at
+    ``p = 0``)."""
+    embedded = isinstance(system, EulerTop)
+    x6 = np.concatenate([np.zeros((len(xb), 3)), xb], axis=1) if embedded else xb
+    if spec.kind in ("splitting", "p2"):
+        pieces, seq = _splitting(system, spec)
+        if native:
+            blocks, ks, ws = _native_sequence(pieces, seq)
+            out = _native.pieces_run(x6, blocks, ks, ws, h, steps, every, threads)
+        else:
+            out = _loop(lambda x, hh: ref.sequence_step(pieces, seq, x, hh), x6, h, steps, every)
+    else:
+        form = structure.kirchhoff_form(system, spec.field)
+        kind = getattr(_native, _NATIVE_KIND[spec.kind])
+        out = _native.kirchhoff_run(kind, x6, form.packed, h, steps, every, threads)
+    return out[..., 3:] if embedded else out
+
+
+_SPLITTINGS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_NORMAL_FORMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _normal_form(body: KirchhoffBody):
+    if body not in _NORMAL_FORMS:
+        _NORMAL_FORMS[body] = body.normal_form()
+    return _NORMAL_FORMS[body]
+
+
+def _splitting(system, spec: MethodSpec):
+    """The pieces and the flat sequence ``[(k, weight), ...]`` of one step (derived from
+    the exact bivectors once per system)."""
+    cache = _SPLITTINGS.setdefault(system, {})
+    if spec not in cache:
+        cache[spec] = _derive_splitting(system, spec)
+    return cache[spec]
+
+
+def _derive_splitting(system, spec: MethodSpec):
+    if spec.kind == "p2":
+        pieces, order = structure.p2_pieces(system), structure.P2_ORDER
+    else:
+        if isinstance(system, EulerTop):
+            system = structure.clebsch_of(system)
+        form = structure.kirchhoff_form(system, spec.field)
+        pieces, order = structure.lie_poisson_pieces(form), structure.LIE_POISSON_ORDER
+    active = [k for k in order if pieces[k].c != 0.0]
+    seq = tables.compose(tables.strang(active), tables.COMPOSITIONS[spec.composition])
+    return pieces, seq
+
+
+def _native_sequence(pieces, seq):
+    nb = max(len(p.blocks) for p in pieces)
+    blocks = np.full((6, nb, 4), -1.0)
+    for p in pieces:
+        for n, (i, j, u, v) in enumerate(p.blocks):
+            blocks[p.k, n] = (i, j, u * p.c, v * p.c)
+    ks = np.array([k for k, _ in seq], dtype=np.int32)
+    ws = np.array([w for _, w in seq], dtype=float)
+    return blocks, ks, ws
+
+
+def kahan_step(system, x, h, field="X"):
+    """One step of Kahan's map of ``system``'s field (``"X"`` or, for the Clebsch
+    system, ``"Y"``: the paper's ``phi_X`` and ``phi_Y``; for an ``EulerTop`` the
+    paper's Euler-top map), numpy, batched; ``h < 0`` is the inverse map."""
+    F, DF = structure.numeric_field(system, field)
+    x = _check_state(x, system.dim, "x")
+    return ref.kahan_step(F, DF, x, float(h), ref.affine_part(F, DF, system.dim))
+
+
+# -- the rigid body with its pose -----------------------------------------------------
+
+
+def _check_pose(R0, r0):
+    R = np.array(R0, dtype=float)
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+        raise ValueError(f"R0: expected a finite 3x3 rotation matrix, got shape {R.shape}")
+    if np.max(np.abs(R.T @ R - np.eye(3))) > 1e-9 or np.linalg.det(R) <= 0:
+        raise ValueError("R0: not a rotation matrix (R^T R != I or det R <= 0)")
+    r = np.array(r0, dtype=float)
+    if r.shape != (3,) or not np.all(np.isfinite(r)):
+        raise ValueError(f"r0: expected three finite numbers, got {r0!r}")
+    return R, r
+
+
+def _check_forces(forces) -> np.ndarray:
+    rows = []
+    try:
+        for F, point in forces:
+            row = np.concatenate([np.asarray(F, float).reshape(3),
+                                  np.asarray(point, float).reshape(3)])
+            rows.append(row)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"forces: expected pairs (F_world (3,), point_body (3,)), got "
+                         f"{forces!r}") from exc
+    arr = np.array(rows, dtype=float).reshape(-1, 6)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"forces: contains NaN or inf: {forces!r}")
+    return arr
+
+
+def integrate_rigid(body, x0, R0, r0, h, steps, method, record_every=1, forces=(), *,
+                    backend="auto"):
+    """The body-frame state ``x = (p, M)`` of a ``KirchhoffBody`` with its pose:
+    ``R`` (body to world) and ``r`` (world position of the reference point, the
+    ellipsoid's centre), ``dR/dt = R [w]x``, ``dr/dt = R v``.
+
+    ``forces``: constant world-frame forces with their body-frame points of application,
+    ``[(F_world, point_body), ...]``; they add ``R^T F`` to ``dp/dt`` and
+    ``point x R^T F`` to ``dM/dt``, and enter as exact kicks (Strang: half kick, free
+    step, half kick, composed like the free step for ``splitting4``).
+
+    ``method`` is one of :data:`RIGID_METHODS`: ``splitting`` and ``splitting4`` move
+    ``R`` and ``r`` by the same exact sub-flows as ``(p, M)``, so without forces the
+    world impulse ``R p`` and angular impulse ``R M + r x R p`` stay fixed to round-off;
+    ``kahan``, ``midpoint``, ``rk4`` and, for a body in Clebsch's case (``mu != 0``),
+    ``p2-splitting`` and ``p2-splitting4`` advance ``(p, M)`` and rebuild ``R`` by the
+    Cayley transform of ``h w`` at the mean ``M`` (exactly orthogonal, second order),
+    ``r`` by the trapezoidal rule.
+
+    Returns ``(x, R, r)`` of shapes ``(n, 6)``, ``(n, 3, 3)``, ``(n, 3)``,
+    ``n = 1 + steps // record_every``.
+    """
+    if not isinstance(body, KirchhoffBody):
+        raise ValueError(f"body: expected a KirchhoffBody, got {body!r}")
+    if method not in RIGID_METHODS:
+        raise ValueError(f"method: {method!r} is not available with a pose; use one of "
+                         f"{', '.join(RIGID_METHODS)}")
+    spec = SPECS[method]
+    _check_system(body, spec, method)
+    h, steps, every = _check_run(h, steps, record_every)
+    x = _check_state(x0, 6)
+    if x.ndim != 1:
+        raise ValueError(f"x0: expected shape (6,) for one body, got {x.shape}")
+    R, r = _check_pose(R0, r0)
+    F = _check_forces(forces)
+    if backend not in ("auto", "native", "numpy"):
+        raise ValueError(f"backend: expected 'auto', 'native' or 'numpy', got {backend!r}")
+    form = structure.kirchhoff_form(body)
+    if spec.kind == "splitting":
+        pieces = structure.lie_poisson_pieces(form)
+        active = [k for k in structure.LIE_POISSON_ORDER if pieces[k].c != 0.0]
+        basic = tables.strang(active)
+        if len(F):
+            basic = [(-1, 0.5), *basic, (-1, 0.5)]
+        seq = tables.compose(basic, tables.COMPOSITIONS[spec.composition])
+        if _native is not None and backend != "numpy":
+            blocks, ks, ws = _native_sequence(pieces, seq)
+            return _native.rigid_run(x, R, r, blocks, ks, ws, form.B, F, h, steps, every)
+        return _rigid_reference(pieces, seq, form, x, R, r, F, h, steps, every)
+    return _rigid_cayley(body, spec, form, x, R, r, F, h, steps, every, backend)
+
+
+def _kick(x, R, F, t):
+    for row in F:
+        Fb = R.T @ row[:3]
+        x = x + t * np.concatenate([Fb, np.cross(row[3:], Fb)])
+    return x
+
+
+def _rigid_reference(pieces, seq, form, x, R, r, F, h, steps, every):
+    n = 1 + steps // every
+    xs, Rs, rs = np.empty((n, 6)), np.empty((n, 3, 3)), np.empty((n, 3))
+    xs[0], Rs[0], rs[0] = x, R, r
+    for s in range(1, steps + 1):
+        for k, w in seq:
+            t = w * h
+            if k < 0:
+                x = _kick(x, R, F, t)
+                continue
+            if k < 3:
+                r = r + t * form.B[k] * x[k] * R[:, k]
+            else:
+                # the map Q the piece applies to M, applied to the rows of R: R <- R Q^T
+                R = R @ ref.piece_matrix(pieces[k], x[k], t)[3:, 3:].T
+            x = ref.piece_flow(pieces[k], x, t)
+        if s % every == 0:
+            xs[s // every], Rs[s // every], rs[s // every] = x, R, r
+    return xs, Rs, rs
+
+
+def _cayley(W):
+    """``(I - W/2)^{-1} (I + W/2)`` of a skew matrix: exactly orthogonal."""
+    eye = np.eye(3)
+    return np.linalg.solve(eye - 0.5 * W, eye + 0.5 * W)
+
+
+def _skew(w):
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def _rigid_cayley(body, spec, form, x, R, r, F, h, steps, every, backend):
+    n = 1 + steps // every
+    xs, Rs, rs = np.empty((n, 6)), np.empty((n, 3, 3)), np.empty((n, 3))
+    xs[0], Rs[0], rs[0] = x, R, r
+    for s in range(1, steps + 1):
+        if len(F):
+            x = _kick(x, R, F, 0.5 * h)
+        x_new = integrate(body, x, h, 1, _name_of(spec), backend=backend)[1]
+        w = form.A * 0.5 * (x[3:] + x_new[3:])
+        R_new = R @ _cayley(_skew(h * w))
+        r = r + 0.5 * h * (R @ (form.B * x[:3]) + R_new @ (form.B * x_new[:3]))
+        x, R = x_new, R_new
+        if len(F):
+            x = _kick(x, R, F, 0.5 * h)
+        if s % every == 0:
+            xs[s // every], Rs[s // every], rs[s // every] = x, R, r
+    return xs, Rs, rs
+
+
+def _name_of(spec: MethodSpec) -> str:
+    return next(name for name, s in SPECS.items() if s is spec)

@@ -15,6 +15,7 @@ SECTIONS = {
     "invariants": "plugin.bench_invariants",
     "steppers": "integrators.bench",
     "plugin": "plugin.bench_plugin",
+    "sweep": "plugin.bench_sweep",
     "maps": "plugin.bench_maps",
 }
 

@@ -18,8 +18,12 @@ def check_writable(path: str | os.PathLike, flag: str) -> Path:
         raise ValueError(f"{flag}: {str(path)!r} is a folder, not a file")
     if not folder.is_dir():
         raise ValueError(f"{flag}: folder {str(folder)!r} does not exist")
-    if not os.access(folder, os.W_OK):
-        raise ValueError(f"{flag}: folder {str(folder)!r} is not writable")
+    try:  # a real file, not os.access: root passes that even where nothing can be made
+        fd, probe = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".probe", dir=folder)
+    except OSError:
+        raise ValueError(f"{flag}: folder {str(folder)!r} is not writable") from None
+    os.close(fd)
+    os.unlink(probe)
     if p.exists() and not os.access(p, os.W_OK):
         raise ValueError(f"{flag}: {str(path)!r} is not writable")
     return p

@@ -1,9 +1,511 @@
 // Native inner loops of the steppers (bound to Python as integrators._native).
+//
+// Two kinds of loop, both over a batch of 6-dim states (p, M), split across threads:
+//  * Kirchhoff-type fields  sign * Kirchhoff(1/2 sum A M^2 + B p^2)  for Kahan's map,
+//    the implicit midpoint rule (Newton) and RK4; the field and its Jacobian are written
+//    by hand here and tested against the numpy evaluators of the exact polynomials;
+//  * splittings: a sequence of exact linear flows of pieces 1/2 c x_k^2 under a linear
+//    bracket, each a pair of 2x2 exponentials (data prepared in integrators/structure.py),
+//    optionally lifted to SE(3) with constant world forces entering as exact kicks.
+#include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+#include <thread>
+#include <vector>
+
 namespace py = pybind11;
+using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
+
+namespace {
+
+constexpr double kNearSingular = 1e-12;  // same threshold as integrators.reference
+constexpr double kRound = 2.220446049250313e-16;
+
+struct Kirchhoff {
+  double A[3], B[3], sign;
+};
+
+inline void field(const Kirchhoff& K, const double* x, double* f) {
+  const double* p = x;
+  const double* M = x + 3;
+  const double w0 = K.A[0] * M[0], w1 = K.A[1] * M[1], w2 = K.A[2] * M[2];
+  const double v0 = K.B[0] * p[0], v1 = K.B[1] * p[1], v2 = K.B[2] * p[2];
+  const double s = K.sign;
+  f[0] = s * (p[1] * w2 - p[2] * w1);
+  f[1] = s * (p[2] * w0 - p[0] * w2);
+  f[2] = s * (p[0] * w1 - p[1] * w0);
+  f[3] = s * (M[1] * w2 - M[2] * w1 + p[1] * v2 - p[2] * v1);
+  f[4] = s * (M[2] * w0 - M[0] * w2 + p[2] * v0 - p[0] * v2);
+  f[5] = s * (M[0] * w1 - M[1] * w0 + p[0] * v1 - p[1] * v0);
+}
+
+// The Jacobian written out (36 entries, half of them zero); s = sign.
+inline void jacobian(const Kirchhoff& K, const double* x, double J[6][6]) {
+  const double p0 = x[0], p1 = x[1], p2 = x[2], M0 = x[3], M1 = x[4], M2 = x[5];
+  const double s = K.sign;
+  const double w0 = s * K.A[0] * M0, w1 = s * K.A[1] * M1, w2 = s * K.A[2] * M2;
+  const double a0 = s * K.A[0], a1 = s * K.A[1], a2 = s * K.A[2];
+  const double dA0 = s * (K.A[2] - K.A[1]), dA1 = s * (K.A[0] - K.A[2]), dA2 = s * (K.A[1] - K.A[0]);
+  const double dB0 = s * (K.B[2] - K.B[1]), dB1 = s * (K.B[0] - K.B[2]), dB2 = s * (K.B[1] - K.B[0]);
+  const double rows[6][6] = {
+      {0, w2, -w1, 0, -a1 * p2, a2 * p1},
+      {-w2, 0, w0, a0 * p2, 0, -a2 * p0},
+      {w1, -w0, 0, -a0 * p1, a1 * p0, 0},
+      {0, dB0 * p2, dB0 * p1, 0, dA0 * M2, dA0 * M1},
+      {dB1 * p2, 0, dB1 * p0, dA1 * M2, 0, dA1 * M0},
+      {dB2 * p1, dB2 * p0, 0, dA2 * M1, dA2 * M0, 0},
+  };
+  for (int i = 0; i < 6; ++i)
+    for (int j = 0; j < 6; ++j) J[i][j] = rows[i][j];
+}
+
+// Solve A y = b (6x6, partial pivoting); false when a pivot is below kNearSingular
+// times the largest one, or not finite.
+inline bool solve6(double A[6][6], double* b) {
+  double big = 0.0;
+  for (int i = 0; i < 6; ++i)
+    for (int j = 0; j < 6; ++j) big = std::max(big, std::fabs(A[i][j]));
+  if (!(big > 0.0) || !std::isfinite(big)) return false;
+  double inv[6];
+  for (int c = 0; c < 6; ++c) {
+    int piv = c;
+    for (int r = c + 1; r < 6; ++r)
+      if (std::fabs(A[r][c]) > std::fabs(A[piv][c])) piv = r;
+    if (!(std::fabs(A[piv][c]) > kNearSingular * big)) return false;
+    if (piv != c) {
+      for (int j = 0; j < 6; ++j) std::swap(A[c][j], A[piv][j]);
+      std::swap(b[c], b[piv]);
+    }
+    inv[c] = 1.0 / A[c][c];
+    for (int r = c + 1; r < 6; ++r) {
+      const double f = A[r][c] * inv[c];
+      for (int j = c + 1; j < 6; ++j) A[r][j] -= f * A[c][j];
+      b[r] -= f * b[c];
+    }
+  }
+  for (int c = 5; c >= 0; --c) {
+    double s = b[c];
+    for (int j = c + 1; j < 6; ++j) s -= A[c][j] * b[j];
+    b[c] = s * inv[c];
+  }
+  for (int i = 0; i < 6; ++i)
+    if (!std::isfinite(b[i])) return false;
+  return true;
+}
+
+enum Method { KAHAN = 0, MIDPOINT = 1, RK4 = 2 };
+
+// one step in place; returns 0 on success, 1 singular matrix, 2 Newton failure
+inline int kirchhoff_step(const Kirchhoff& K, int method, double h, double* x) {
+  double J[6][6];
+  if (method == KAHAN) {
+    const double eps = 0.5 * h;
+    jacobian(K, x, J);
+    for (int i = 0; i < 6; ++i) {
+      for (int j = 0; j < 6; ++j) J[i][j] = -eps * J[i][j];
+      J[i][i] += 1.0;
+    }
+    double y[6];
+    std::copy(x, x + 6, y);
+    if (!solve6(J, y)) return 1;
+    std::copy(y, y + 6, x);
+    return 0;
+  }
+  if (method == RK4) {
+    double k1[6], k2[6], k3[6], k4[6], t[6];
+    field(K, x, k1);
+    for (int i = 0; i < 6; ++i) t[i] = x[i] + 0.5 * h * k1[i];
+    field(K, t, k2);
+    for (int i = 0; i < 6; ++i) t[i] = x[i] + 0.5 * h * k2[i];
+    field(K, t, k3);
+    for (int i = 0; i < 6; ++i) t[i] = x[i] + h * k3[i];
+    field(K, t, k4);
+    for (int i = 0; i < 6; ++i) x[i] += h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+    return 0;
+  }
+  // implicit midpoint: y = x + h F((x + y)/2), Newton from x + h F(x + h/2 F(x))
+  double f[6], m[6], y[6], g[6];
+  field(K, x, f);
+  for (int i = 0; i < 6; ++i) m[i] = x[i] + 0.5 * h * f[i];
+  field(K, m, f);
+  for (int i = 0; i < 6; ++i) y[i] = x[i] + h * f[i];
+  for (int it = 0; it < 50; ++it) {
+    for (int i = 0; i < 6; ++i) m[i] = 0.5 * (x[i] + y[i]);
+    field(K, m, f);
+    for (int i = 0; i < 6; ++i) g[i] = y[i] - x[i] - h * f[i];
+    jacobian(K, m, J);
+    for (int i = 0; i < 6; ++i) {
+      for (int j = 0; j < 6; ++j) J[i][j] = -0.5 * h * J[i][j];
+      J[i][i] += 1.0;
+    }
+    if (!solve6(J, g)) return 1;
+    double dmax = 0.0, ymax = 0.0;
+    for (int i = 0; i < 6; ++i) {
+      y[i] -= g[i];
+      dmax = std::max(dmax, std::fabs(g[i]));
+      ymax = std::max(ymax, std::fabs(y[i]));
+    }
+    if (dmax <= 4 * kRound * std::max(ymax, 1e-300)) {
+      std::copy(y, y + 6, x);
+      return 0;
+    }
+  }
+  return 2;
+}
+
+// -- splittings -------------------------------------------------------------------------
+
+struct Block {
+  int i, j;
+  double u, v;  // x_i' = u x_k x_j, x_j' = v x_k x_i (the piece coefficient c folded in)
+};
+
+struct Pieces {
+  std::vector<Block> blocks[6];
+  bool shared_q[6];  // both blocks have the same u v: one exponential serves both
+  std::vector<int> seq_k;
+  std::vector<double> seq_w;
+};
+
+// exp([[0, U], [V, 0]]) = I + D I + S [[0, U], [V, 0]] with q = U V:
+// D = cosh(sqrt q) - 1 = sum_{n>=1} q^n/(2n)!, S = sinh(sqrt q)/sqrt q = sum q^n/(2n+1)!
+// (cos and sin for q < 0). D is kept apart from the 1 so that a small rotation's
+// increment is computed to full relative accuracy: rounding C to a double next to 1
+// would bias |p|^2 by an ulp per sub-flow, coherently over many steps. Small |q| takes
+// the series (truncation after q^7 below 1e-19 for |q| <= 1/16; Estrin's scheme for a
+// short dependency chain).
+inline void exp2(double q, double& D, double& S) {
+  if (std::fabs(q) <= 0.0625) {
+    const double q2 = q * q, q4 = q2 * q2;
+    D = q * (((1.0 / 2) + q * (1.0 / 24)) + q2 * ((1.0 / 720) + q * (1.0 / 40320)) +
+             q4 * (((1.0 / 3628800) + q * (1.0 / 479001600)) + q2 * (1.0 / 87178291200.0)));
+    S = (1.0 + q * (1.0 / 6)) + q2 * ((1.0 / 120) + q * (1.0 / 5040)) +
+        q4 * (((1.0 / 362880) + q * (1.0 / 39916800)) +
+              q2 * ((1.0 / 6227020800.0) + q * (1.0 / 1307674368000.0)));
+  } else if (q < 0.0) {
+    const double r = std::sqrt(-q), sh = std::sin(0.5 * r);
+    D = -2.0 * sh * sh;
+    S = std::sin(r) / r;
+  } else {
+    const double r = std::sqrt(q), sh = std::sinh(0.5 * r);
+    D = 2.0 * sh * sh;
+    S = std::sinh(r) / r;
+  }
+}
+
+// the exact flow of piece k for time t; the 2x2 maps applied (for the SE(3) lift)
+struct Applied {
+  int i, j;
+  double D, U, V;  // x_i += D x_i + U x_j, x_j += V x_i + D x_j (U, V include S)
+};
+
+inline int piece_flow(const Pieces& P, int k, double t, double* x, Applied* out) {
+  const double s = t * x[k];
+  double D = 0.0, S = 1.0, q_prev = 0.0;
+  int n = 0;
+  for (const Block& b : P.blocks[k]) {
+    const double U = b.u * s, V = b.v * s, q = U * V;
+    if (!(n > 0 && P.shared_q[k] && q == q_prev)) exp2(q, D, S);
+    q_prev = q;
+    const double xi = x[b.i], xj = x[b.j], US = U * S, VS = V * S;
+    x[b.i] = xi + (D * xi + US * xj);
+    x[b.j] = xj + (VS * xi + D * xj);
+    if (out) out[n] = {b.i, b.j, D, US, VS};
+    ++n;
+  }
+  return n;
+}
+
+Pieces make_pieces(const Array& blocks, const py::array_t<int>& seq_k, const Array& seq_w) {
+  // blocks: (6, nb, 4) rows (i, j, u, v); blocks with i < 0 are unused
+  if (blocks.ndim() != 3 || blocks.shape(0) != 6 || blocks.shape(2) != 4)
+    throw std::invalid_argument("blocks: expected shape (6, nb, 4)");
+  if (seq_k.size() != seq_w.size()) throw std::invalid_argument("seq: lengths differ");
+  Pieces P;
+  auto b = blocks.unchecked<3>();
+  for (int k = 0; k < 6; ++k) {
+    for (py::ssize_t n = 0; n < blocks.shape(1); ++n) {
+      if (b(k, n, 0) < 0) continue;
+      P.blocks[k].push_back({int(b(k, n, 0)), int(b(k, n, 1)), b(k, n, 2), b(k, n, 3)});
+    }
+    P.shared_q[k] = P.blocks[k].size() == 2 &&
+                    P.blocks[k][0].u * P.blocks[k][0].v == P.blocks[k][1].u * P.blocks[k][1].v;
+  }
+  auto sk = seq_k.unchecked<1>();
+  auto sw = seq_w.unchecked<1>();
+  for (py::ssize_t n = 0; n < seq_k.size(); ++n) {
+    if (sk(n) < -1 || sk(n) > 5) throw std::invalid_argument("seq: piece index out of range");
+    P.seq_k.push_back(sk(n));
+    P.seq_w.push_back(sw(n));
+  }
+  return P;
+}
+
+// -- batch driver -----------------------------------------------------------------------
+
+struct Failure {
+  int code = 0;
+  long step = -1;
+};
+
+// Trajectories run in groups of kLanes: the sub-flows of one trajectory form a long
+// dependency chain, and interleaving independent trajectories lets the CPU overlap them.
+constexpr int kLanes = 4;
+using Lanes = double[kLanes][6];
+
+// step(x, nl, open) advances the nl trajectories of x by one step (0 or an error code);
+// open is true when the previous step left its last sub-flow to be merged into this one;
+// close(x, nl) applies that sub-flow before a record.
+template <class Step, class Close>
+Failure run_batch(const double* x0, double* out, long batch, long steps, long every, int threads,
+                  Step step, Close close) {
+  std::vector<Failure> fails(std::max(threads, 1));
+  auto work = [&](int tid, long lo, long hi) {
+    for (long b = lo; b < hi; b += kLanes) {
+      const int nl = int(std::min<long>(kLanes, hi - b));
+      Lanes x;
+      for (int l = 0; l < nl; ++l) {
+        std::copy(x0 + 6 * (b + l), x0 + 6 * (b + l) + 6, x[l]);
+        std::copy(x[l], x[l] + 6, out + 6 * (b + l));
+      }
+      bool open = false;
+      for (long s = 1; s <= steps; ++s) {
+        const int code = step(x, nl, open);
+        if (code) {
+          fails[tid] = {code, s};
+          return;
+        }
+        open = true;
+        if (s % every == 0) {
+          close(x, nl);
+          open = false;
+          for (int l = 0; l < nl; ++l)
+            std::copy(x[l], x[l] + 6, out + 6 * ((s / every) * batch + b + l));
+        }
+      }
+    }
+  };
+  threads = int(std::max(1L, std::min<long>(threads, (batch + kLanes - 1) / kLanes)));
+  if (threads == 1) {
+    work(0, 0, batch);
+  } else {
+    std::vector<std::thread> pool;
+    // chunks of whole lane groups
+    const long groups = (batch + kLanes - 1) / kLanes, per = (groups + threads - 1) / threads;
+    for (int t = 0; t < threads; ++t)
+      pool.emplace_back(work, t, std::min(batch, t * per * kLanes),
+                        std::min(batch, (t + 1) * per * kLanes));
+    for (auto& th : pool) th.join();
+  }
+  for (const Failure& f : fails)
+    if (f.code) return f;
+  return {};
+}
+
+// the flow of piece k for time t on nl trajectories at once
+inline void piece_flow_lanes(const Pieces& P, int k, double t, Lanes& x, int nl) {
+  const std::vector<Block>& bl = P.blocks[k];
+  double D[kLanes], S[kLanes], qp[kLanes];
+  for (size_t n = 0; n < bl.size(); ++n) {
+    const Block& b = bl[n];
+    for (int l = 0; l < nl; ++l) {
+      const double s = t * x[l][k], U = b.u * s, V = b.v * s, q = U * V;
+      if (!(n > 0 && P.shared_q[k] && q == qp[l])) exp2(q, D[l], S[l]);
+      qp[l] = q;
+      const double xi = x[l][b.i], xj = x[l][b.j], US = U * S[l], VS = V * S[l];
+      x[l][b.i] = xi + (D[l] * xi + US * xj);
+      x[l][b.j] = xj + (VS * xi + D[l] * xj);
+    }
+  }
+}
+
+void check_state(const Array& x0) {
+  if (x0.ndim() != 2 || x0.shape(1) != 6) throw std::invalid_argument("x0: expected shape (batch, 6)");
+}
+
+void raise_failure(const Failure& f, double h) {
+  if (!f.code) return;
+  const std::string where = " at step " + std::to_string(f.step) + " (h = " + std::to_string(h) + ")";
+  if (f.code == 1)
+    throw std::invalid_argument("h: the linear system of the implicit step is singular or nearly so" +
+                                where + "; use a smaller |h|");
+  throw std::invalid_argument("h: Newton's method for the midpoint rule did not converge" + where +
+                              "; use a smaller |h|");
+}
+
+Array kirchhoff_run(int method, const Array& x0, const Array& coeffs, double h, long steps,
+                    long every, int threads) {
+  check_state(x0);
+  if (coeffs.size() != 7) throw std::invalid_argument("coeffs: expected (A1..A3, B1..B3, sign)");
+  if (method < 0 || method > 2) throw std::invalid_argument("method: unknown native method");
+  const double* c = coeffs.data();
+  const Kirchhoff K{{c[0], c[1], c[2]}, {c[3], c[4], c[5]}, c[6]};
+  const long batch = x0.shape(0), nrec = 1 + steps / every;
+  Array out({nrec, batch, 6L});
+  const double* in = x0.data();
+  double* o = out.mutable_data();
+  Failure f;
+  {
+    py::gil_scoped_release release;
+    f = run_batch(in, o, batch, steps, every, threads,
+                  [&](Lanes& x, int nl, bool) {
+                    for (int l = 0; l < nl; ++l)
+                      if (const int code = kirchhoff_step(K, method, h, x[l])) return code;
+                    return 0;
+                  },
+                  [](Lanes&, int) {});
+  }
+  raise_failure(f, h);
+  return out;
+}
+
+Array pieces_run(const Array& x0, const Array& blocks, const py::array_t<int>& seq_k,
+                 const Array& seq_w, double h, long steps, long every, int threads) {
+  check_state(x0);
+  const Pieces P = make_pieces(blocks, seq_k, seq_w);
+  for (int k : P.seq_k)
+    if (k < 0) throw std::invalid_argument("seq: kicks need the rigid-body loop");
+  const long batch = x0.shape(0), nrec = 1 + steps / every;
+  Array out({nrec, batch, 6L});
+  const double* in = x0.data();
+  double* o = out.mutable_data();
+  // the last piece of a symmetric step is its first: between two steps with no record
+  // in between, the two sub-flows of that piece are merged into one
+  const size_t n = P.seq_k.size();
+  const bool merge = n >= 2 && P.seq_k[0] == P.seq_k[n - 1];
+  {
+    py::gil_scoped_release release;
+    const int k0 = n ? P.seq_k[0] : 0;
+    const double w0 = n ? P.seq_w[0] : 0.0, wl = n ? P.seq_w[n - 1] : 0.0;
+    run_batch(in, o, batch, steps, every, threads, [&](Lanes& x, int nl, bool open) {
+      if (n == 0) return 0;  // no active piece: the identity
+      const size_t last = merge ? n - 1 : n;
+      piece_flow_lanes(P, k0, (merge && open ? w0 + wl : w0) * h, x, nl);
+      for (size_t m = 1; m < last; ++m) piece_flow_lanes(P, P.seq_k[m], P.seq_w[m] * h, x, nl);
+      return 0;
+    }, [&](Lanes& x, int nl) {
+      if (merge) piece_flow_lanes(P, k0, wl * h, x, nl);
+    });
+  }
+  return out;
+}
+
+// SE(3) lift: rotation pieces (k >= 3) turn R by the transpose of the map they apply to
+// the body vectors, drift pieces (k < 3) move r by t R v with v_k = vel[k] p_k; a piece
+// index -1 is a kick by the constant world forces.
+py::tuple rigid_run(const Array& x0, const Array& R0, const Array& r0, const Array& blocks,
+                    const py::array_t<int>& seq_k, const Array& seq_w, const Array& vel,
+                    const Array& forces, double h, long steps, long every) {
+  if (x0.size() != 6 || R0.size() != 9 || r0.size() != 3 || vel.size() != 3)
+    throw std::invalid_argument("x0, R0, r0: expected sizes 6, 9, 3");
+  if (forces.ndim() != 2 || forces.shape(1) != 6)
+    throw std::invalid_argument("forces: expected shape (n, 6)");
+  const Pieces P = make_pieces(blocks, seq_k, seq_w);
+  const long nrec = 1 + steps / every, nf = forces.shape(0);
+  Array xs({nrec, 6L}), Rs({nrec, 3L, 3L}), rs({nrec, 3L});
+  double x[6], R[9], r[3];
+  std::copy(x0.data(), x0.data() + 6, x);
+  std::copy(R0.data(), R0.data() + 9, R);
+  std::copy(r0.data(), r0.data() + 3, r);
+  const double* v = vel.data();
+  const double* F = forces.data();
+  double *ox = xs.mutable_data(), *oR = Rs.mutable_data(), *orr = rs.mutable_data();
+  {
+    py::gil_scoped_release release;
+    std::copy(x, x + 6, ox);
+    std::copy(R, R + 9, oR);
+    std::copy(r, r + 3, orr);
+    long rec = 1;
+    Applied ap[8];
+    for (long s = 1; s <= steps; ++s) {
+      for (size_t n = 0; n < P.seq_k.size(); ++n) {
+        const int k = P.seq_k[n];
+        const double t = P.seq_w[n] * h;
+        if (k < 0) {
+          for (long f = 0; f < nf; ++f) {
+            const double* Fw = F + 6 * f;
+            const double* c = Fw + 3;
+            double Fb[3];
+            for (int i = 0; i < 3; ++i) Fb[i] = R[i] * Fw[0] + R[3 + i] * Fw[1] + R[6 + i] * Fw[2];
+            x[0] += t * Fb[0];
+            x[1] += t * Fb[1];
+            x[2] += t * Fb[2];
+            x[3] += t * (c[1] * Fb[2] - c[2] * Fb[1]);
+            x[4] += t * (c[2] * Fb[0] - c[0] * Fb[2]);
+            x[5] += t * (c[0] * Fb[1] - c[1] * Fb[0]);
+          }
+          continue;
+        }
+        const double pk = x[k];
+        const int na = piece_flow(P, k, t, x, ap);
+        if (k >= 3) {
+          for (int a = 0; a < na; ++a) {
+            if (ap[a].i < 3) continue;  // the block acting on M: apply it to each row of R
+            const int i = ap[a].i - 3, j = ap[a].j - 3;
+            for (int row = 0; row < 3; ++row) {
+              const double ri = R[3 * row + i], rj = R[3 * row + j];
+              R[3 * row + i] = ri + (ap[a].D * ri + ap[a].U * rj);
+              R[3 * row + j] = rj + (ap[a].V * ri + ap[a].D * rj);
+            }
+          }
+        } else {
+          const double d = t * v[k] * pk;
+          for (int row = 0; row < 3; ++row) r[row] += d * R[3 * row + k];
+        }
+      }
+      if (s % every == 0 && rec < nrec) {
+        std::copy(x, x + 6, ox + 6 * rec);
+        std::copy(R, R + 9, oR + 9 * rec);
+        std::copy(r, r + 3, orr + 3 * rec);
+        ++rec;
+      }
+    }
+  }
+  return py::make_tuple(xs, Rs, rs);
+}
+
+Array kirchhoff_field(const Array& x, const Array& coeffs, bool jac) {
+  check_state(x);
+  const double* c = coeffs.data();
+  const Kirchhoff K{{c[0], c[1], c[2]}, {c[3], c[4], c[5]}, c[6]};
+  const long n = x.shape(0);
+  Array out = jac ? Array({n, 6L, 6L}) : Array({n, 6L});
+  double* o = out.mutable_data();
+  for (long b = 0; b < n; ++b) {
+    if (jac) {
+      double J[6][6];
+      jacobian(K, x.data() + 6 * b, J);
+      for (int i = 0; i < 6; ++i)
+        for (int j = 0; j < 6; ++j) o[36 * b + 6 * i + j] = J[i][j];
+    } else {
+      field(K, x.data() + 6 * b, o + 6 * b);
+    }
+  }
+  return out;
+}
+
+}  // namespace
 
 PYBIND11_MODULE(_native, m) {
   m.doc() = "compiled stepper loops of clebsch";
-  m.attr("abi_version") = 1;
+  m.attr("abi_version") = 2;
+  m.attr("KAHAN") = int(KAHAN);
+  m.attr("MIDPOINT") = int(MIDPOINT);
+  m.attr("RK4") = int(RK4);
+  m.def("kirchhoff_run", &kirchhoff_run, py::arg("method"), py::arg("x0"), py::arg("coeffs"),
+        py::arg("h"), py::arg("steps"), py::arg("every"), py::arg("threads"),
+        "Kahan / midpoint / RK4 on sign * Kirchhoff(A, B) for a batch (batch, 6)");
+  m.def("pieces_run", &pieces_run, py::arg("x0"), py::arg("blocks"), py::arg("seq_k"),
+        py::arg("seq_w"), py::arg("h"), py::arg("steps"), py::arg("every"), py::arg("threads"),
+        "a splitting: a sequence of exact piece flows, for a batch (batch, 6)");
+  m.def("rigid_run", &rigid_run, py::arg("x0"), py::arg("R0"), py::arg("r0"), py::arg("blocks"),
+        py::arg("seq_k"), py::arg("seq_w"), py::arg("vel"), py::arg("forces"), py::arg("h"),
+        py::arg("steps"), py::arg("every"),
+        "a Lie-Poisson splitting lifted to SE(3), with kicks by constant world forces");
+  m.def("kirchhoff_field", &kirchhoff_field, py::arg("x"), py::arg("coeffs"), py::arg("jacobian"),
+        "the hand-written field (or its Jacobian) of the native loops, for testing");
 }

@@ -1,0 +1,224 @@
+"""The numpy reference of every method, vectorised over a batch ``x[..., dim]``.
+
+These steppers use only the model layer's evaluators (derived from the exact
+polynomials) and the pieces read off the exact bivectors; the native loops are
+tested against them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import mpmath
+import numpy as np
+import scipy.integrate
+import scipy.linalg
+
+from integrators.structure import Piece
+
+#: Reciprocal condition number of ``I - eps DX`` below which a linearly implicit
+#: step is refused (the same threshold is used on the pivots of the native solve).
+NEAR_SINGULAR = 1e-12
+_ROUND = np.finfo(float).eps
+
+
+class SingularStepError(ValueError):
+    """The linear system of an implicit step is singular or nearly so."""
+
+
+def _solve(Amat: np.ndarray, rhs: np.ndarray, h: float, what: str) -> np.ndarray:
+    rcond = 1.0 / np.linalg.cond(Amat)
+    if not np.all(rcond > NEAR_SINGULAR):
+        raise SingularStepError(
+            f"h: {what} is singular or nearly so at h = {h!r} (reciprocal condition "
+            f"{np.nanmin(rcond):.3g}); use a smaller |h|")
+    return np.linalg.solve(Amat, rhs[..., None])[..., 0]
+
+
+# -- Kahan ------------------------------------------------------------------------------
+
+
+def affine_part(F: Callable, DF: Callable, dim: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(B, c)`` of a quadratic field ``Q(x) + B x + c`` (``B = DF(0)``, ``c = F(0)``),
+    or None when the field is homogeneous."""
+    zero = np.zeros(dim)
+    B, c = np.asarray(DF(zero), float), np.asarray(F(zero), float)
+    return None if not (B.any() or c.any()) else (B, c)
+
+
+def kahan_step(F: Callable, DF: Callable, x: np.ndarray, h: float,
+               affine: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Kahan's (Hirota-Kimura's) map of ``x' = Q(x) + B x + c`` with ``eps = h/2``:
+    ``(x~ - x)/h = Q(x~, x) + B (x~ + x)/2 + c`` with ``Q(x~, x)`` the polarisation,
+    i.e. ``(I - eps DF(x)) x~ = x + eps B x + h c``; for a homogeneous field this is
+    ``x~ = (I - eps DF(x))^{-1} x``."""
+    x = np.asarray(x, float)
+    eps = 0.5 * h
+    Amat = np.eye(x.shape[-1]) - eps * DF(x)
+    rhs = x
+    if affine is not None:
+        B, c = affine
+        rhs = x + eps * (x @ B.T) + h * c
+    return _solve(Amat, rhs, h, "I - (h/2) DX(x) of Kahan's map")
+
+
+# -- implicit midpoint and explicit Runge-Kutta ------------------------------------------
+
+
+def midpoint_step(F: Callable, DF: Callable, x: np.ndarray, h: float,
+                  max_iter: int = 50) -> np.ndarray:
+    """``y = x + h F((x + y)/2)`` by Newton's method to near round-off."""
+    x = np.asarray(x, float)
+    eye = np.eye(x.shape[-1])
+    y = x + h * F(x + 0.5 * h * F(x))
+    for _ in range(max_iter):
+        m = 0.5 * (x + y)
+        d = _solve(eye - 0.5 * h * DF(m), y - x - h * F(m), h,
+                   "the Newton matrix I - (h/2) DX of the midpoint rule")
+        y = y - d
+        if np.max(np.abs(d)) <= 4 * _ROUND * max(np.max(np.abs(y)), 1e-300):
+            return y
+    raise SingularStepError(f"h: Newton's method for the midpoint rule did not converge "
+                            f"at h = {h!r}; use a smaller |h|")
+
+
+def rk_step(F: Callable, x: np.ndarray, h: float, tableau) -> np.ndarray:
+    A, b, _ = tableau
+    ks = []
+    for i in range(len(b)):
+        xi = x + h * sum((A[i][j] * ks[j] for j in range(i) if A[i][j]), np.zeros_like(x))
+        ks.append(F(xi))
+    return x + h * sum(bi * k for bi, k in zip(b, ks))
+
+
+# -- splittings: exact linear flows of the pieces ---------------------------------------
+
+
+def exp2(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(C, S)`` with ``exp([[0, U], [V, 0]]) = C I + S [[0, U], [V, 0]]``, ``q = U V``:
+    ``C = cosh(sqrt q)``, ``S = sinh(sqrt q)/sqrt q`` (trigonometric for ``q < 0``)."""
+    r = np.sqrt(np.abs(q))
+    safe = np.where(r > 0, r, 1.0)
+    C = np.where(q < 0, np.cos(r), np.cosh(r))
+    S = np.where(r > 0, np.where(q < 0, np.sin(r), np.sinh(r)) / safe, 1.0)
+    return C, S
+
+
+def piece_flow(piece: Piece, x: np.ndarray, t: float) -> np.ndarray:
+    """``x(t) = exp(t c x_k L_k) x`` (``x_k`` is fixed), block by block."""
+    x = np.array(x, dtype=float)
+    s = (t * piece.c) * x[..., piece.k]
+    for i, j, u, v in piece.blocks:
+        U, V = u * s, v * s
+        C, S = exp2(U * V)
+        xi, xj = x[..., i].copy(), x[..., j].copy()
+        x[..., i] = C * xi + U * S * xj
+        x[..., j] = V * S * xi + C * xj
+    return x
+
+
+def piece_matrix(piece: Piece, xk: float, t: float) -> np.ndarray:
+    """The 6x6 matrix ``exp(t c x_k L_k)`` of one trajectory, block by block."""
+    E = np.eye(6)
+    s = t * piece.c * xk
+    for i, j, u, v in piece.blocks:
+        U, V = u * s, v * s
+        C, S = exp2(np.float64(U * V))
+        E[i, i], E[i, j], E[j, i], E[j, j] = C, U * S, V * S, C
+    return E
+
+
+def piece_flow_expm(piece: Piece, x: np.ndarray, t: float) -> np.ndarray:
+    """The same flow by scipy's matrix exponential of the full ``t c x_k L_k``."""
+    x = np.asarray(x, float)
+    gen = (t * piece.c) * x[..., piece.k, None, None] * piece.L
+    return (scipy.linalg.expm(gen) @ x[..., None])[..., 0]
+
+
+def sequence_step(pieces: Sequence[Piece], seq, x: np.ndarray, h: float) -> np.ndarray:
+    for k, w in seq:
+        x = piece_flow(pieces[k], x, w * h)
+    return x
+
+
+# -- DOP853 ------------------------------------------------------------------------------
+
+
+DOP853_TOL = 1e-13
+
+
+def dop853(F: Callable, x0: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Scipy's DOP853 at rtol = atol = 1e-13; a batch is integrated as one system."""
+    x0 = np.asarray(x0, float)
+    shape = x0.shape
+    if len(times) == 1:
+        return x0[None].copy()
+    sol = scipy.integrate.solve_ivp(
+        lambda t, y: F(y.reshape(shape)).ravel(), (times[0], times[-1]), x0.ravel(),
+        method="DOP853", t_eval=times, rtol=DOP853_TOL, atol=DOP853_TOL)
+    if not sol.success:
+        raise ValueError(f"h: DOP853 failed: {sol.message}")
+    return sol.y.T.reshape((len(times), *shape))
+
+
+# -- high-precision Taylor reference ----------------------------------------------------
+
+
+def taylor_reference(terms, x0: Sequence, times: Sequence, dps: int = 30,
+                     order: int = 36) -> list[list[mpmath.mpf]]:
+    """The solution of the quadratic field ``terms`` (see
+    ``structure.quadratic_terms``: exact rational coefficients) at ``times`` (the first
+    is the start), by a Taylor method in mpmath with ``dps`` digits.
+
+    Each step computes the Taylor coefficients by the Cauchy-product recursion
+    ``(m+1) x[m+1] = sum c x_j[m] + sum c (x_j * x_k)[m]`` and takes the step
+    ``tau`` at which the last two terms fall below ``10^-(dps+3)``.
+    """
+    with mpmath.workdps(dps + 8):
+        tol = mpmath.mpf(10) ** (-(dps + 3))
+        coef = [[(mpmath.mpf(c.numerator) / c.denominator, idx) for c, idx in comp]
+                for comp in terms]
+        x = [mpmath.mpf(float(v)) for v in x0]  # exact: a double is a short binary fraction
+        t = mpmath.mpf(float(times[0]))
+        out = [list(x)]
+        for target in times[1:]:
+            target = mpmath.mpf(float(target))
+            direction = 1 if target >= t else -1
+            while (target - t) * direction > 0:
+                c = _taylor_coefficients(coef, x, order)
+                size = [max(abs(ci[m]) for ci in c) for m in (order - 1, order)]
+                tau = min((tol / s) ** (mpmath.mpf(1) / m) if s else mpmath.inf
+                          for s, m in zip(size, (order - 1, order)))
+                tau = min(tau, abs(target - t))
+                step = tau * direction
+                x = [_horner(ci, step) for ci in c]
+                t = target if tau == abs(target - t) else t + step
+            out.append(list(x))
+        return out
+
+
+def _horner(coefficients, t):
+    acc = mpmath.mpf(0)
+    for c in reversed(coefficients):
+        acc = acc * t + c
+    return acc
+
+
+def _taylor_coefficients(coef, x, order):
+    c = [[xi] for xi in x]
+    for m in range(order):
+        new = []
+        for comp in coef:
+            s = mpmath.mpf(0)
+            for a, idx in comp:
+                if len(idx) == 2:
+                    j, k = idx
+                    s += a * mpmath.fdot(c[j][: m + 1], c[k][m::-1])
+                elif len(idx) == 1:
+                    s += a * c[idx[0]][m]
+                elif m == 0:
+                    s += a
+            new.append(s / (m + 1))
+        for ci, v in zip(c, new):
+            ci.append(v)
+    return c

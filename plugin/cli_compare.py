@@ -1,0 +1,148 @@
+"""``clebsch compare``: several methods on the same body and initial state, side by side."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import sys
+
+import numpy as np
+
+from plugin import cli_simulate
+from plugin.output import atomic_path, check_writable
+from plugin.progress import Progress, summary_table
+from plugin.recording import (
+    LOG_FLOOR,
+    add_recording_arguments,
+    default_name,
+    finish,
+    recording_path,
+    relative_drift,
+)
+
+DEFAULT_METHODS = ("mujoco-builtin", "mujoco-rk4", "splitting4", "p2-splitting")
+
+EXAMPLE = """\
+examples:
+  clebsch compare --png drift.png                    # the four default methods
+  clebsch compare --methods mujoco-rk4,splitting4 --dt 0.002 --duration 30 --rrd cmp.rrd
+"""
+
+
+def register(sub):
+    p = sub.add_parser(
+        "compare", help="run several methods on the same body and compare their drift",
+        description="Run several methods on the same model and initial state, print each "
+                    "integral's worst relative drift side by side, and log every run under "
+                    "methods/<method>/ in one rerun recording.",
+        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    cli_simulate.add_run_arguments(p, method=False)
+    p.add_argument("--methods", default=None, metavar="M1,M2,...",
+                   help=f"comma-separated methods (default {','.join(DEFAULT_METHODS)})")
+    p.add_argument("--png", metavar="PATH", default=None,
+                   help="write a log-scale plot of every integral's drift against time "
+                        "(needs matplotlib: pip install 'clebsch[plot]')")
+    add_recording_arguments(p, default_name="<model>-compare")
+    p.set_defaults(func=run)
+
+
+def parse_methods(text: str) -> list[str]:
+    methods = [m.strip() for m in text.split(",")]
+    if not text.strip() or any(not m for m in methods):
+        raise ValueError(f"--methods: expected a comma-separated list of methods, got {text!r}")
+    for m in methods:
+        if methods.count(m) > 1:
+            raise ValueError(f"--methods: {m!r} is given twice")
+    return methods
+
+
+def check_png(path) -> None:
+    if importlib.util.find_spec("matplotlib") is None:
+        raise ValueError("--png: needs matplotlib, which is not installed "
+                         "(pip install 'clebsch[plot]')")
+    check_writable(path, "--png")
+
+
+def plot_drift(path, results) -> None:
+    """One log-scale panel per integral, one line per method: relative drift against time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names: list[str] = []
+    for r in results.values():
+        names += [n for n in r.integrals if n not in names]
+    cols = min(len(names), 3)
+    rows = -(-len(names) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False,
+                             sharex=True, layout="constrained")
+    for ax, name in zip(axes.flat, names):
+        for method, r in results.items():
+            if name in r.integrals:
+                drift = np.maximum(relative_drift(r.integrals[name]), LOG_FLOOR)
+                ax.semilogy(r.times, drift, label=method, linewidth=1)
+        ax.set_title(name)
+        ax.set_ylim(bottom=LOG_FLOOR)
+        ax.grid(True, which="major", alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("simulated time [s]")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("relative drift")
+    for ax in list(axes.flat)[len(names):]:
+        ax.set_visible(False)
+    first = next(iter(results.values()))
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=9)
+    fig.suptitle(f"{first.model}: relative drift of the integrals, dt = {first.dt:g} s "
+                 f"(below {LOG_FLOOR:g} drawn at {LOG_FLOOR:g})", fontsize=10)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120)
+    plt.close(fig)
+
+
+def run(args) -> int:
+    from plugin.simulation import Simulation
+    from plugin.simulation import methods as known
+
+    if args.methods is None:
+        methods = [m for m in DEFAULT_METHODS if m in known()]
+        missing = [m for m in DEFAULT_METHODS if m not in known()]
+        if missing:
+            print(f"clebsch compare: {', '.join(missing)}: not available to simulations; "
+                  f"comparing {', '.join(methods)}", file=sys.stderr)
+    else:
+        methods = parse_methods(args.methods)
+    for m in methods:
+        if m not in known():
+            raise ValueError(f"--methods: unknown method {m!r}; known: {', '.join(known())}")
+    if args.png is not None:
+        check_png(args.png)
+    rrd = recording_path(args, default_name(args.model, "compare"))
+    # every method is checked (model, dt, method) before the first one runs
+    qvel = cli_simulate.parse_qvel(args.qvel)
+    sims = {}
+    for m in methods:
+        try:
+            sims[m] = Simulation(args.model, m, args.dt, qvel=qvel)
+        except ValueError as exc:  # the flag here is --methods
+            msg = str(exc)
+            raise ValueError("--methods:" + msg.removeprefix("--method:") if
+                             msg.startswith("--method:") else msg) from None
+    results = {}
+    for m, sim in sims.items():
+        with Progress(label=m, enabled=not args.no_progress) as bar:
+            results[m] = sim.run(args.duration, record_every=args.record_every, progress=bar)
+        if results[m].interrupted:
+            break
+    print(summary_table(results))
+    interrupted = any(r.interrupted for r in results.values())
+    if interrupted:
+        print(f"clebsch: interrupted during {list(results)[-1]}; keeping what ran",
+              file=sys.stderr)
+    finish(args, rrd, {f"methods/{m}/": r for m, r in results.items()},
+           name=f"{results[methods[0]].model} compare")
+    if args.png is not None:
+        plot_drift(args.png, results)
+        print(f"plot: {args.png}")
+    return 130 if interrupted else 0

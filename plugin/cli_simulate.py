@@ -1,0 +1,82 @@
+"""``clebsch simulate``: step a model with one method and report its integrals."""
+
+from __future__ import annotations
+
+from plugin import recording
+from plugin.output import check_writable, write_json
+from plugin.progress import Progress, summary_table
+
+DEFAULT_MODEL = "clebsch_ellipsoid"
+DEFAULT_METHOD = "splitting4"
+DEFAULT_DT = 0.001
+DEFAULT_DURATION = 10.0
+
+
+def parse_qvel(text: str | None):
+    """``vx,vy,vz,wx,wy,wz`` -> six floats (None stays None); Simulation checks them."""
+    if text is None:
+        return None
+    try:
+        return [float(p) for p in text.split(",")]
+    except ValueError:
+        raise ValueError(f"--qvel: expected six numbers vx,vy,vz,wx,wy,wz, got {text!r}") \
+            from None
+
+
+def add_run_arguments(p, method: bool = True) -> None:
+    """The flags shared with ``clebsch compare``: --model, [--method], --dt, --duration,
+    --qvel, --no-progress."""
+    from plugin.simulation import methods
+
+    p.add_argument("--model", default=DEFAULT_MODEL, metavar="NAME_OR_PATH",
+                   help=f"a ready model's name or an MJCF path (default {DEFAULT_MODEL})")
+    if method:
+        p.add_argument("--method", default=DEFAULT_METHOD, metavar="METHOD",
+                       help=f"one of {', '.join(methods())} (default {DEFAULT_METHOD})")
+    p.add_argument("--dt", type=float, default=DEFAULT_DT, help=f"step (default {DEFAULT_DT})")
+    p.add_argument("--duration", type=float, default=DEFAULT_DURATION,
+                   help=f"simulated time (default {DEFAULT_DURATION:g})")
+    p.add_argument("--qvel", default=None, metavar="vx,vy,vz,wx,wy,wz",
+                   help="initial free-joint velocity of every plugin body (default: the "
+                        "model's keyframe 'start')")
+    p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
+
+
+def register(sub):
+    p = sub.add_parser(
+        "simulate", help="step a free ellipsoid in an ideal fluid and report its integrals",
+        description="Step a model of free ellipsoids in an ideal fluid: MuJoCo with the exact "
+                    "Kirchhoff wrench of the clebsch.kirchhoff plugin (force mode), MuJoCo's "
+                    "own fluid model (mujoco-builtin), or a structure-preserving stepper with "
+                    "MuJoCo following (drive mode). Reports the drift of the physical "
+                    "integrals.",
+        epilog="example: clebsch simulate --model clebsch_ellipsoid --method mujoco-rk4 "
+               "--dt 0.001 --duration 20 --json run.json")
+    add_run_arguments(p)
+    p.add_argument("--json", default=None, metavar="PATH", help="write the result as JSON")
+    recording.add_recording_arguments(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from plugin.simulation import Simulation
+
+    if args.json:
+        check_writable(args.json, "--json")
+    qvel = parse_qvel(args.qvel)
+    rrd = recording.prepare(args, args.model, args.method)
+    sim = Simulation(args.model, args.method, args.dt, qvel=qvel)
+    if not args.duration > 0:  # checked by run() too; before the progress line starts
+        raise ValueError(f"--duration: expected a positive number, got {args.duration!r}")
+    record_every = getattr(args, "record_every", 1)
+    with Progress(label=args.method, enabled=not args.no_progress) as bar:
+        result = sim.run(args.duration, record_every=record_every, progress=bar)
+    data = result.to_json()
+    print(f"{result.model}, {result.method}, dt {result.dt:g}: {result.steps} steps in "
+          f"{result.wall_s:.3f} s ({result.steps_per_s:.3g} steps/s)"
+          + (" (interrupted)" if result.interrupted else ""))
+    print(summary_table({result.method: data}))
+    if args.json:
+        write_json(args.json, data)
+    recording.finish(args, rrd, result)
+    return 130 if result.interrupted else 0

@@ -1,0 +1,137 @@
+"""``clebsch sweep``: run a grid of simulations, or summarise a results file."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import signal
+import sys
+from pathlib import Path
+
+from plugin import sweep
+from plugin.output import check_writable
+
+EPILOG = """examples:
+  clebsch sweep --spec steppers  # the ready spec models/sweeps/steppers.json
+  clebsch sweep --spec my.json --out my.jsonl --workers 2
+  clebsch sweep --spec my.json --out my.jsonl --resume  # run only the missing cells
+  clebsch sweep --spec my.json --scheduler tcp://10.0.0.5:8786  # on a Dask cluster
+  clebsch sweep --report my.jsonl --png my.png  # median/worst drift per method and dt
+"""
+
+
+def register(sub):
+    p = sub.add_parser(
+        "sweep", help="many bodies, steps and initial states at once (process pool or Dask)",
+        description="Run every cell of a grid (models x methods x dt x durations x initial "
+                    "states), one JSON line per cell, or summarise such a file.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--spec", metavar="SPEC.json",
+                      help="the grid: a JSON file, or the name of a ready spec in "
+                           "models/sweeps")
+    what.add_argument("--report", metavar="RESULTS.jsonl", help="summarise a results file")
+    p.add_argument("--out", metavar="RESULTS.jsonl", default=None,
+                   help="results file (JSON Lines; default <spec name>.jsonl here)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run on this Dask scheduler (tcp://host:port) instead of local "
+                        "processes")
+    p.add_argument("--workers", type=_workers, default=None, metavar="N",
+                   help=f"local worker processes (default: the number of cores, "
+                        f"{os.cpu_count()})")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the rows already in --out and run only the missing cells")
+    p.add_argument("--png", metavar="PATH", default=None,
+                   help="with --report: draw the work-precision picture")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def _workers(text):
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer")
+    return n
+
+
+def run(args) -> int:
+    if args.report:
+        return _report(args)
+    for flag in ("png",):
+        if getattr(args, flag):
+            raise ValueError(f"--{flag}: only with --report")
+    spec = sweep.load_spec(args.spec)
+    out = Path(args.out) if args.out else Path(f"{sweep.find_spec(args.spec).stem}.jsonl")
+    check_writable(out, "--out")
+    if out.exists() and out.stat().st_size and not args.resume:
+        raise ValueError(f"--out: {str(out)!r} exists; pass --resume to add the missing cells, "
+                         "or choose another path")
+    if args.resume and out.exists():
+        sweep.read_rows(out)  # refuse a file that is not a results file before any work
+    if args.scheduler and args.workers:
+        raise ValueError("--workers: not with --scheduler (the cluster has its own workers)")
+
+    with contextlib.ExitStack() as stack:
+        if args.scheduler:
+            executor, workers = stack.enter_context(sweep.dask_executor(args.scheduler))
+            where = f"Dask scheduler {args.scheduler} ({workers} worker threads)"
+        else:
+            executor, workers = None, args.workers or os.cpu_count() or 1
+            where = f"{workers} local processes"
+        cells = len(spec.cells())
+        print(f"sweep {spec.name!r}: {cells} cells on {where} -> {out}", file=sys.stderr)
+        bar = stack.enter_context(_progress(not args.no_progress))
+        # SIGTERM (a batch system's stop) ends the sweep as Ctrl-C does: rows kept, pool
+        # stopped, the final line printed
+        previous = signal.signal(signal.SIGTERM, _interrupt)
+        stack.callback(signal.signal, signal.SIGTERM, previous)
+        outcome = sweep.run_sweep(spec, out, executor=executor, workers=workers,
+                                  resume=args.resume, progress=bar)
+    print(outcome.line())
+    if outcome.interrupted:
+        return 130
+    return 1 if outcome.lost else 0  # failed cells are results; lost workers are not
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _progress(enabled: bool):
+    from plugin.progress import Progress
+
+    class CellProgress(Progress):
+        def line(self, step, total, elapsed):
+            return super().line(step, total, elapsed).replace(" steps ", " cells ", 1)
+
+    return CellProgress("sweep", enabled=enabled)
+
+
+def _report(args) -> int:
+    for flag in ("out", "scheduler", "workers"):
+        if getattr(args, flag):
+            raise ValueError(f"--{flag}: not with --report")
+    if args.resume:
+        raise ValueError("--resume: not with --report")
+    path = Path(args.report)
+    if not path.is_file():
+        raise ValueError(f"--report: {args.report!r} is not a file")
+    if args.png:
+        check_writable(args.png, "--png")
+    rows = sweep.read_rows(path)
+    if not rows:
+        raise ValueError(f"--report: {args.report!r} has no rows")
+    groups = sweep.aggregate(rows)
+    print(sweep.report_table(groups))
+    failed = [r for r in rows if r["status"] != "ok"]
+    if failed:
+        print(f"{len(failed)} failed cells; first: {failed[0]['method']} "
+              f"dt={failed[0]['dt']:g}: {failed[0]['error']}")
+    if args.png:
+        sweep.plot_work_precision(groups, args.png)
+        print(f"wrote {args.png}")
+    return 0

@@ -1,0 +1,81 @@
+"""Models by name or path, and the variants the comparisons need."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+
+import models
+
+#: the folder of the ready models (installed with the ``models`` package)
+MODELS_DIR = Path(models.__file__).resolve().parent
+
+
+def available() -> list[str]:
+    return sorted(p.stem for p in MODELS_DIR.glob("*.xml"))
+
+
+def resolve(name_or_path: str) -> Path:
+    """A ready model by name (``clebsch_ellipsoid``) or an MJCF file by path."""
+    text = str(name_or_path)
+    path = Path(text)
+    if path.suffix == "" and (MODELS_DIR / f"{text}.xml").is_file():
+        return MODELS_DIR / f"{text}.xml"
+    if path.is_file():
+        return path
+    if path.exists():
+        raise ValueError(f"--model: {text!r} is not a file")
+    raise ValueError(f"--model: {text!r} is neither a file nor a model name "
+                     f"(known: {', '.join(available())})")
+
+
+def load_spec(path: Path) -> mujoco.MjSpec:
+    try:
+        return mujoco.MjSpec.from_file(str(path))
+    except PermissionError as exc:
+        raise ValueError(f"--model: cannot read {str(path)!r}: {exc.strerror}") from None
+    except ValueError as exc:
+        raise ValueError(f"--model: {str(path)!r}: {_one_line(exc)}") from None
+
+
+def compile_spec(spec: mujoco.MjSpec, path: Path) -> mujoco.MjModel:
+    """Compile, turning the compiler's (and the plugin's) refusal into one line."""
+    try:
+        return spec.compile()
+    except ValueError as exc:
+        raise ValueError(f"--model: {str(path)!r}: {_one_line(exc)}") from None
+
+
+def _one_line(exc: Exception) -> str:
+    # the plugin's own warning (it names the body) comes after MuJoCo's generic line
+    lines = [s.strip() for s in str(exc).splitlines() if s.strip()]
+    plugin_lines = [s for s in lines if "clebsch.kirchhoff" in s or s.startswith("body '")]
+    return plugin_lines[-1] if plugin_lines else (lines[0] if lines else repr(exc))
+
+
+def without_plugin(spec: mujoco.MjSpec) -> mujoco.MjSpec:
+    """The same model with every ``clebsch.kirchhoff`` instance removed (in place)."""
+    for body in spec.bodies:
+        if body.plugin.active and body.plugin.plugin_name in ("", "clebsch.kirchhoff"):
+            body.plugin.active = False
+    for inst in list(spec.plugins):
+        if inst.plugin_name == "clebsch.kirchhoff":
+            spec.delete(inst)
+    return spec
+
+
+def builtin_variant(spec: mujoco.MjSpec, density: float, bodies) -> mujoco.MjSpec:
+    """MuJoCo's own ellipsoid fluid model in place of the plugin (in place):
+    ``opt.density`` set, ``fluidshape="ellipsoid"`` on the ellipsoid geoms of the named
+    bodies with every drag and lift coefficient zero (an ideal fluid: only the
+    added-mass terms remain)."""
+    without_plugin(spec)
+    spec.option.density = density
+    spec.option.viscosity = 0.0
+    for name in bodies:
+        for geom in spec.body(name).geoms:
+            if geom.type == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+                geom.fluid_ellipsoid = 1
+                geom.fluid_coefs = [0.0] * 5
+    return spec

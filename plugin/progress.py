@@ -1,0 +1,127 @@
+"""What a long run shows while it runs (a progress bar) and when it ends (a summary table).
+
+Both are plain text on the standard streams; ``simulate``, ``compare`` and ``sweep`` share
+them.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Mapping
+
+import numpy as np
+
+#: a bar appears only once a run has lasted this long (short runs stay quiet)
+DELAY_S = 1.0
+_WIDTH = 30
+
+
+class Progress:
+    """``progress(step, total)`` callback drawing a bar on stderr.
+
+    Silent when ``enabled`` is false, when the stream is not a terminal, and during the
+    first :data:`DELAY_S` seconds. Use as a context manager so that the line is cleared at
+    the end.
+    """
+
+    def __init__(self, label: str = "", enabled: bool = True, stream=None,
+                 delay: float = DELAY_S, unit: str = "steps"):
+        self.stream = sys.stderr if stream is None else stream
+        isatty = getattr(self.stream, "isatty", None)
+        self.enabled = bool(enabled and isatty is not None and isatty())
+        self.label = label
+        self.unit = unit
+        self.delay = delay
+        self.start = time.perf_counter()
+        self.drawn = False
+
+    def __call__(self, step: int, total: int) -> None:
+        if not self.enabled:
+            return
+        elapsed = time.perf_counter() - self.start
+        if elapsed < self.delay:
+            return
+        self.stream.write("\r" + self.line(step, total, elapsed))
+        self.stream.flush()
+        self.drawn = True
+
+    def line(self, step: int, total: int, elapsed: float) -> str:
+        frac = min(max(step / total, 0.0), 1.0) if total > 0 else 1.0
+        filled = int(round(frac * _WIDTH))
+        bar = "#" * filled + "." * (_WIDTH - filled)
+        eta = elapsed * (1.0 - frac) / frac if frac > 0 else math.inf
+        eta_s = f"{eta:5.0f} s left" if math.isfinite(eta) else "    ? s left"
+        label = f"{self.label} " if self.label else ""
+        return f"{label}[{bar}] {100 * frac:5.1f}% {step}/{total} {self.unit} {eta_s}"
+
+    def close(self) -> None:
+        if self.drawn:
+            self.stream.write("\r\033[K")
+            self.stream.flush()
+            self.drawn = False
+
+    def __enter__(self):
+        self.start = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def _as_json(result) -> dict:
+    """A SimulationResult, or the dict its ``to_json()`` gives (as a sweep row holds)."""
+    return result.to_json() if hasattr(result, "to_json") else result
+
+
+def _value(v) -> str:
+    """An integral's value: a number, or a vector written in full."""
+    a = np.asarray(v, dtype=float)
+    if a.ndim == 0:
+        return f"{float(a):.10g}"
+    return "(" + ", ".join(f"{x:.6g}" for x in a.ravel()) + ")"
+
+
+def _drift(d) -> str:
+    return f"{float(d):.3e}"
+
+
+def summary_table(results: Mapping[str, object]) -> str:
+    """One column per run (``{label: result}``): each integral's initial value (from the
+    first run, and again in a run's own column when it differs), the worst relative drift
+    of each run, then steps per second.
+
+    Every run is expected to report the same integrals; a missing one shows as ``-``.
+    """
+    runs = {label: _as_json(r) for label, r in results.items()}
+    if not runs:
+        raise ValueError("summary_table: no runs given")
+    first = next(iter(runs.values()))
+    names: list[str] = []
+    for r in runs.values():
+        names += [n for n in r["integrals"] if n not in names]
+    head = ["integral", "initial"] + [f"max drift {label}" for label in runs]
+    rows = [head]
+    for name in names:
+        ref = first["integrals"].get(name, {}).get("initial")
+        row = [name, _value(ref) if ref is not None else "-"]
+        for r in runs.values():
+            s = r["integrals"].get(name)
+            if s is None:
+                row.append("-")
+                continue
+            cell = _drift(s["max_rel_drift"])
+            if ref is not None and not np.allclose(s["initial"], ref, rtol=1e-12, atol=0):
+                cell += f" (from {_value(s['initial'])})"
+            row.append(cell)
+        rows.append(row)
+    rows.append(["steps", ""] + [str(r["steps"]) for r in runs.values()])
+    rows.append(["steps/s", ""] + [f"{r['steps_per_s']:.4g}" for r in runs.values()])
+    widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
+    lines = ["  ".join(c.ljust(w) if i < 2 else c.rjust(w)
+                       for i, (c, w) in enumerate(zip(row, widths))).rstrip()
+             for row in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)

@@ -1,0 +1,360 @@
+"""Step a model of free ellipsoids in an ideal fluid and report its physical integrals.
+
+Force mode (``mujoco-euler``, ``mujoco-implicitfast``, ``mujoco-rk4``): MuJoCo
+integrates, the native ``clebsch.kirchhoff`` plugin supplies the exact fluid wrench.
+``mujoco-builtin``: MuJoCo's own ellipsoid fluid model on the same bodies, no plugin
+(RK4; the comparison). Drive mode (a stepper of ``integrators.RIGID_METHODS``): the
+stepper advances ``(p, M, R, x)`` of each body, the state is written back to
+``qpos``, ``qvel`` and ``mj_forward`` fills the rest of ``mjData``.
+
+Integrals (names are a contract): ``p_sq``, ``p_dot_M``, ``impulse_world``,
+``angular_impulse_world`` (only without external force), ``energy`` (kinetic of body
+and fluid, plus potential under gravity), ``clebsch_F4`` (bodies meeting Clebsch's
+condition, without external force). With several bodies each is named
+``<body>/<NAME>``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+from scipy.spatial.transform import Rotation
+
+from models.kirchhoff import KirchhoffBody
+from plugin import callback
+from plugin import models as pm
+
+FORCE_METHODS = {
+    "mujoco-euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "mujoco-implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+    "mujoco-rk4": mujoco.mjtIntegrator.mjINT_RK4,
+}
+BUILTIN = "mujoco-builtin"
+_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+_CHUNK_S = 0.1  # progress and interrupts are looked at about this often
+
+
+def _drive_methods() -> tuple[str, ...]:
+    try:
+        import integrators
+    except ImportError:  # pragma: no cover - the steppers are not installed
+        return ()
+    return tuple(getattr(integrators, "RIGID_METHODS", ()))
+
+
+def methods() -> tuple[str, ...]:
+    return (*FORCE_METHODS, BUILTIN, *_drive_methods())
+
+
+@dataclass
+class BodyTrack:
+    semi_axes: np.ndarray
+    position: np.ndarray     # (n, 3) world centre of the ellipsoid
+    quaternion: np.ndarray   # (n, 4) w, x, y, z; ellipsoid axes to world
+    M_world: np.ndarray      # (n, 3) angular impulse about the centre, world frame
+    p_world: np.ndarray      # (n, 3) impulse, world frame
+
+
+def relative_drift(values: np.ndarray) -> np.ndarray:
+    """``|f(t) - f(0)| / |f(0)|`` along the first axis (vectors: norms), absolute when
+    ``f(0) = 0``."""
+    v = np.asarray(values, dtype=float)
+    diff = v - v[0]
+    if v.ndim > 1:
+        num, den = np.linalg.norm(diff, axis=-1), np.linalg.norm(v[0])
+    else:
+        num, den = np.abs(diff), abs(v[0])
+    return num / den if den > 0 else num
+
+
+@dataclass
+class SimulationResult:
+    model: str
+    method: str
+    dt: float
+    steps: int
+    wall_s: float
+    steps_per_s: float
+    interrupted: bool
+    times: np.ndarray
+    bodies: dict[str, BodyTrack]
+    integrals: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def summary(self) -> dict[str, dict]:
+        out = {}
+        for name, values in self.integrals.items():
+            drift = relative_drift(values)
+            first = values[0]
+            out[name] = {
+                "initial": first.tolist() if np.ndim(first) else float(first),
+                "max_rel_drift": float(np.max(drift)),
+                "final_rel_drift": float(drift[-1]),
+            }
+        return out
+
+    def to_json(self) -> dict:
+        return {"model": self.model, "method": self.method, "dt": self.dt,
+                "steps": self.steps, "wall_s": self.wall_s, "steps_per_s": self.steps_per_s,
+                "integrals": self.summary()}
+
+
+def _positive(flag, value) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{flag}: expected a positive number, got {value!r}") from None
+    if not np.isfinite(v) or v <= 0:
+        raise ValueError(f"{flag}: expected a positive number, got {value!r}")
+    return v
+
+
+def _qvel(value) -> np.ndarray | None:
+    if value is None:
+        return None
+    try:
+        q = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"--qvel: expected six numbers vx,vy,vz,wx,wy,wz, got {value!r}") \
+            from None
+    if q.shape != (6,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"--qvel: expected six finite numbers vx,vy,vz,wx,wy,wz, got "
+                         f"{value!r}")
+    return q
+
+
+class Simulation:
+    """``Simulation(model, method, dt, qvel=None)``: ``model`` a ready model's name or
+    an MJCF path; ``dt`` the step (default: the model's timestep); ``qvel`` the free
+    joint's initial velocity (world linear, body angular) for every plugin body
+    (default: the keyframe ``start``, else zero)."""
+
+    def __init__(self, model="clebsch_ellipsoid", method="splitting4", dt=None, qvel=None):
+        known = methods()
+        if method not in known:
+            raise ValueError(f"--method: unknown method {method!r}; known: {', '.join(known)}")
+        self.method = method
+        self.path = pm.resolve(model)
+        self.name = self.path.stem
+        qvel = _qvel(qvel)
+        self.model = pm.compile_spec(pm.load_spec(self.path), self.path)
+        self.bodies = callback.fluid_bodies(self.model)
+        if not self.bodies:
+            raise ValueError(f"--model: {str(self.path)!r} has no body moved by "
+                             "clebsch.kirchhoff")
+        self.dt = _positive("--dt", self.model.opt.timestep if dt is None else dt)
+        self.gravity = callback.gravity(self.model)
+
+        if method == BUILTIN:
+            self._builtin_model()
+        self.model.opt.timestep = self.dt
+        if method in FORCE_METHODS:
+            self.model.opt.integrator = FORCE_METHODS[method]
+        elif method == BUILTIN:
+            self.model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+        self.data = mujoco.MjData(self.model)
+        if self.model.nkey and mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY,
+                                                 "start") >= 0:
+            mujoco.mj_resetDataKeyframe(self.model, self.data, mujoco.mj_name2id(
+                self.model, mujoco.mjtObj.mjOBJ_KEY, "start"))
+        if qvel is not None:
+            for fb in self.bodies:
+                self.data.qvel[fb.dof:fb.dof + 6] = qvel
+        mujoco.mj_forward(self.model, self.data)
+        self._drive = None if method in FORCE_METHODS or method == BUILTIN else \
+            self._drive_setup()
+
+    # -- set-up ---------------------------------------------------------------------------
+    def _builtin_model(self):
+        densities = {fb.density for fb in self.bodies}
+        if len(densities) != 1 or any(fb.buoyancy for fb in self.bodies):
+            raise ValueError(f"--method: {BUILTIN} needs one fluid density for every body and "
+                             "no buoyancy (MuJoCo's fluid model has one density and adds none)")
+        spec = pm.load_spec(self.path)
+        pm.builtin_variant(spec, densities.pop(), [fb.name for fb in self.bodies])
+        self.model = pm.compile_spec(spec, self.path)
+
+    def _external(self, fb) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Constant world forces on the body with their points in E."""
+        out = []
+        weight = fb.mass * (1 - self.model.body_gravcomp[fb.body])
+        if np.any(self.gravity != 0) and weight != 0:
+            out.append((weight * self.gravity, fb.com))
+        if fb.buoyancy and np.any(self.gravity != 0):
+            out.append((-fb.density * fb.volume * self.gravity, np.zeros(3)))
+        return out
+
+    def _drive_setup(self):
+        import integrators
+
+        setup = []
+        for fb in self.bodies:
+            if not fb.diagonal:
+                raise ValueError(
+                    f"--method: drive mode ({self.method}) needs a diagonal mass matrix of body "
+                    f"and fluid, but body {fb.name!r} has its centre of mass "
+                    f"{np.linalg.norm(fb.com):.3g} m from the ellipsoid's centre or its "
+                    "principal axes turned: use a mujoco-* method")
+            body = KirchhoffBody(np.diag(fb.total)[3:], np.diag(fb.total)[:3])
+            setup.append((fb, body, self._external(fb)))
+        self._integrate_rigid = integrators.integrate_rigid
+        return setup
+
+    # -- state <-> integrals ----------------------------------------------------------------
+    def _pose_and_impulse(self, fb, qpos, qvel):
+        """From free-joint coordinates (n, 7), (n, 6): ``x = (P, L)`` in E, ``R`` (E to
+        world), ``c`` (world centre)."""
+        R_wb = Rotation.from_quat(qpos[:, 3:7], scalar_first=True).as_matrix()
+        R = R_wb @ fb.rot
+        c = qpos[:, :3] + R_wb @ fb.centre
+        v_c = np.einsum("nji,nj->ni", R_wb, qvel[:, :3]) + np.cross(qvel[:, 3:], fb.centre)
+        nu = np.concatenate([v_c @ fb.rot, qvel[:, 3:] @ fb.rot], axis=1)
+        return nu @ fb.total.T, R, c
+
+    def _write_back(self, fb, x, R, c):
+        """Set the free joint of ``fb`` from the stepper's state (one row)."""
+        nu = np.linalg.solve(fb.total, x)
+        R_wb = R @ fb.rot.T
+        w_b = fb.rot @ nu[3:]
+        v_o = fb.rot @ nu[:3] - np.cross(w_b, fb.centre)
+        qpos = self.data.qpos
+        qpos[fb.qpos:fb.qpos + 3] = c - R_wb @ fb.centre
+        qpos[fb.qpos + 3:fb.qpos + 7] = Rotation.from_matrix(R_wb).as_quat(scalar_first=True)
+        self.data.qvel[fb.dof:fb.dof + 6] = np.concatenate([R_wb @ v_o, w_b])
+
+    def _integrals(self, fb, x, R, c) -> dict[str, np.ndarray]:
+        P, L = x[:, :3], x[:, 3:]
+        nu = np.linalg.solve(fb.total, x.T).T
+        forces = self._external(fb)
+        out = {}
+        if fb.diagonal:
+            body = KirchhoffBody(np.diag(fb.total)[3:], np.diag(fb.total)[:3])
+            ints = body.integrals(x)
+            named = dict(zip(body.integral_names, np.moveaxis(ints, -1, 0)))
+        else:
+            named = {"p_sq": np.sum(P * P, axis=1), "p_dot_M": np.sum(P * L, axis=1),
+                     "energy": 0.5 * np.sum(nu * x, axis=1)}
+        if forces:
+            potential = sum(-(np.einsum("nij,j->ni", R, point) + c) @ F for F, point in forces)
+            return {"energy": named["energy"] + potential}
+        p_w = np.einsum("nij,nj->ni", R, P)
+        out.update(p_sq=named["p_sq"], p_dot_M=named["p_dot_M"], energy=named["energy"])
+        if "clebsch_F4" in named:
+            out["clebsch_F4"] = named["clebsch_F4"]
+        out["impulse_world"] = p_w
+        out["angular_impulse_world"] = np.einsum("nij,nj->ni", R, L) + np.cross(c, p_w)
+        return out
+
+    def _track(self, fb, x, R, c) -> BodyTrack:
+        return BodyTrack(
+            semi_axes=fb.semi_axes.copy(), position=c,
+            quaternion=Rotation.from_matrix(R).as_quat(scalar_first=True),
+            M_world=np.einsum("nij,nj->ni", R, x[:, 3:]),
+            p_world=np.einsum("nij,nj->ni", R, x[:, :3]))
+
+    # -- running ------------------------------------------------------------------------------
+    def run(self, duration, record_every=1, progress: Callable[[int, int], None] | None = None
+            ) -> SimulationResult:
+        duration = _positive("--duration", duration)
+        every = int(record_every)
+        if every != record_every or every < 1:
+            raise ValueError(f"--record-every: expected a positive integer, got {record_every!r}")
+        total = max(1, int(round(duration / self.dt)))
+        step_fn = self._run_drive if self._drive is not None else self._run_mujoco
+        t0 = time.perf_counter()
+        done, poses, interrupted = step_fn(total, every, progress)
+        wall = time.perf_counter() - t0
+        n = len(poses[0][0])
+        times = np.arange(n) * every * self.dt
+        several = len(self.bodies) > 1
+        integrals, tracks = {}, {}
+        for fb, (x, R, c) in zip(self.bodies, poses):
+            tracks[fb.name] = self._track(fb, x, R, c)
+            for k, v in self._integrals(fb, x, R, c).items():
+                integrals[f"{fb.name}/{k}" if several else k] = v
+        return SimulationResult(
+            model=self.name, method=self.method, dt=self.dt, steps=done, wall_s=wall,
+            steps_per_s=done / wall if wall > 0 else float("inf"), interrupted=interrupted,
+            times=times, bodies=tracks, integrals=integrals)
+
+    @staticmethod
+    def _chunks(total, every, size=2000):
+        """``(start, n)``: runs of about ``size`` steps; every start is a multiple of
+        ``every``."""
+        size = max(every, size // every * every)
+        done = 0
+        while done < total:
+            n = min(size, total - done)
+            yield done, n
+            done += n
+
+    def _run_mujoco(self, total, every, progress):
+        m, d = self.model, self.data
+        state = np.empty(mujoco.mj_stateSize(m, _STATE))
+        mujoco.mj_getState(m, d, state, _STATE)
+        nq = m.nq
+        rows = [state[None].copy()]
+        done, interrupted, last = 0, False, time.perf_counter()
+        try:
+            for _, n in self._chunks(total, every):
+                out = rollout.rollout(m, d, state[None], nstep=n)[0][0]
+                # out[j] is the state after step j + 1 of the chunk: keep the multiples of
+                # every (each chunk starts at one)
+                rows.append(out[every - 1::every])
+                state = out[-1].copy()
+                done += n
+                if progress and (time.perf_counter() - last >= _CHUNK_S or done == total):
+                    progress(done, total)
+                    last = time.perf_counter()
+        except KeyboardInterrupt:
+            interrupted = True
+        mujoco.mj_setState(m, d, state, _STATE)
+        mujoco.mj_forward(m, d)
+        states = np.concatenate(rows)
+        qpos, qvel = states[:, 1:1 + nq], states[:, 1 + nq:1 + nq + m.nv]
+        poses = [self._pose_and_impulse(fb, qpos[:, fb.qpos:fb.qpos + 7],
+                                        qvel[:, fb.dof:fb.dof + 6]) for fb in self.bodies]
+        return done, poses, interrupted
+
+    def _run_drive(self, total, every, progress):
+        starts = []
+        for fb, _, _ in self._drive:
+            x, R, c = self._pose_and_impulse(fb, self.data.qpos[None, fb.qpos:fb.qpos + 7],
+                                             self.data.qvel[None, fb.dof:fb.dof + 6])
+            starts.append((x[0], R[0], c[0]))
+        tracks = [([s[0][None]], [s[1][None]], [s[2][None]]) for s in starts]
+        done, interrupted, last = 0, False, time.perf_counter()
+        try:
+            for _, n in self._chunks(total, every):
+                for k, (_, body, forces) in enumerate(self._drive):
+                    x, R, c = self._integrate_rigid(body, *starts[k], self.dt, n, self.method,
+                                                    record_every=every, forces=forces)
+                    for lst, v in zip(tracks[k], (x, R, c)):
+                        lst.append(v[1:])
+                    end = (x[-1], R[-1], c[-1])
+                    if n % every:  # a last, unrecorded stretch to the run's end
+                        x, R, c = self._integrate_rigid(body, *end, self.dt, n % every,
+                                                        self.method, record_every=n % every,
+                                                        forces=forces)
+                        end = (x[-1], R[-1], c[-1])
+                    starts[k] = end
+                done += n
+                if progress and (time.perf_counter() - last >= _CHUNK_S or done == total):
+                    progress(done, total)
+                    last = time.perf_counter()
+        except KeyboardInterrupt:
+            interrupted = True
+        poses = [tuple(np.concatenate(lst) for lst in t) for t in tracks]
+        n = min(len(p[0]) for p in poses)  # an interrupt may leave bodies a chunk apart
+        if interrupted:
+            poses = [tuple(v[:n] for v in p) for p in poses]
+            starts = [(x[-1], R[-1], c[-1]) for x, R, c in poses]
+            done = (n - 1) * every
+        for (fb, _, _), end in zip(self._drive, starts):
+            self._write_back(fb, *end)
+        mujoco.mj_forward(self.model, self.data)
+        return done, poses, interrupted

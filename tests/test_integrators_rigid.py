@@ -1,0 +1,140 @@
+"""integrate_rigid: the SE(3) lift of the Lie-Poisson splitting, forces as kicks, the
+Cayley pose update of the other methods."""
+
+import numpy as np
+import pytest
+import scipy.integrate
+
+import integrators
+from integrators import RIGID_METHODS, integrate_rigid
+from models import ClebschSystem, KirchhoffBody
+
+pytestmark = pytest.mark.skipif(integrators._native is None, reason="native module not built")
+
+BODY = KirchhoffBody([0.5, 0.8, 1.3], [2.0, 3.0, 4.5])
+X0 = np.array([0.3, -0.5, 0.8, 0.7, 0.2, -0.4])
+R0 = np.array([[0.36, 0.48, -0.8], [-0.8, 0.6, 0.0], [0.48, 0.64, 0.6]])  # a rotation
+r0 = np.array([0.1, 0.2, 0.3])
+GRAVITY = (np.array([0.0, 0.0, -9.81 * 2.0]), np.array([0.01, 0.0, -0.02]))  # at the COM
+BUOYANCY = (np.array([0.0, 0.0, 9.81 * 1.5]), np.zeros(3))  # at the ellipsoid centre
+FORCES = (GRAVITY, BUOYANCY)
+
+
+def world(x, R, r):
+    P = np.einsum("nij,nj->ni", R, x[:, :3])
+    L = np.einsum("nij,nj->ni", R, x[:, 3:]) + np.cross(r, P)
+    return P, L
+
+
+def rel_drift(v):
+    return np.max(np.linalg.norm(v - v[0], axis=-1)) / np.linalg.norm(v[0])
+
+
+def total_energy(x, R, r, forces):
+    A, B = 1 / BODY.J, 1 / BODY.m
+    kinetic = 0.5 * (x[:, 3:] ** 2 @ A + x[:, :3] ** 2 @ B)
+    V = -sum((r + np.einsum("nij,j->ni", R, c)) @ F for F, c in forces)
+    return kinetic + V
+
+
+@pytest.mark.parametrize("method", ["splitting", "splitting4"])
+def test_lift_keeps_world_impulse_and_angular_impulse(method):
+    x, R, r = integrate_rigid(BODY, X0, R0, r0, 0.01, 100000, method, record_every=100)
+    P, L = world(x, R, r)
+    assert rel_drift(P) < 1e-12
+    # the body drifts away (|r| grows to ~300), so L = R M + r x P is a difference of
+    # large terms: round-off is measured against their size
+    scale = np.linalg.norm(L[0]) + np.max(np.linalg.norm(r, axis=1)) * np.linalg.norm(P[0])
+    assert np.max(np.linalg.norm(L - L[0], axis=1)) < 1e-13 * scale
+    assert np.max(np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3))) < 1e-12
+    f = BODY.integrals(x)
+    assert np.all(np.abs(f[:, :2] - f[0, :2]) <= 1e-12 * np.abs(f[0, :2]))
+
+
+def test_forces_change_the_world_impulse_by_exactly_their_sum():
+    h, every = 0.001, 1000
+    x, R, r = integrate_rigid(BODY, X0, R0, r0, h, 20000, "splitting", every, FORCES)
+    P, _ = world(x, R, r)
+    t = h * every * np.arange(len(P))
+    expected = P[0] + t[:, None] * (GRAVITY[0] + BUOYANCY[0])
+    assert np.max(np.abs(P - expected)) < 1e-12 * np.max(np.abs(P))
+
+
+@pytest.mark.parametrize("method", ["splitting", "splitting4"])
+def test_total_energy_has_no_drift_under_forces(method):
+    """Neutral buoyancy with the centre of mass below the centre: a bounded motion."""
+    balanced = ((np.array([0, 0, -9.81]), np.array([0.0, 0.0, -0.05])),
+                (np.array([0, 0, 9.81]), np.zeros(3)))
+    x, R, r = integrate_rigid(BODY, X0, R0, r0, 0.01, 100000, method, 20, balanced)
+    err = np.abs(total_energy(x, R, r, balanced) - total_energy(x[:1], R[:1], r[:1], balanced))
+    half = len(err) // 2
+    assert err[half:].max() <= 2 * err[:half].max()
+
+
+@pytest.mark.parametrize("forces", [(), FORCES])
+@pytest.mark.parametrize("method", ["splitting", "splitting4"])
+def test_native_lift_matches_reference(method, forces):
+    for steps, tol in ((1, 1e-13), (1000, 1e-10)):
+        nat = integrate_rigid(BODY, X0, R0, r0, 0.01, steps, method, 250 if steps > 1 else 1,
+                              forces)
+        ref = integrate_rigid(BODY, X0, R0, r0, 0.01, steps, method, 250 if steps > 1 else 1,
+                              forces, backend="numpy")
+        for a, b in zip(nat, ref):
+            assert np.max(np.abs(a - b)) < tol * np.max(np.abs(b))
+
+
+def full_equations(t, y, forces, body=BODY):
+    """Kirchhoff's equations with the pose, written here independently:
+    dp/dt = p x w + R^T F, dM/dt = M x w + p x v + c x R^T F, dR/dt = R [w]x, dr/dt = R v."""
+    p, M, R = y[:3], y[3:6], y[6:15].reshape(3, 3)
+    w, v = M / body.J, p / body.m
+    dp, dM = np.cross(p, w), np.cross(M, w) + np.cross(p, v)
+    for F, c in forces:
+        Fb = R.T @ F
+        dp, dM = dp + Fb, dM + np.cross(c, Fb)
+    W = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    return np.concatenate([dp, dM, (R @ W).ravel(), R @ v])
+
+
+CLEBSCH_BODY = KirchhoffBody.from_normal_form([1 / 0.5, 1 / 0.8, 1 / 1.3], mu=-0.2, lam=0.6)
+
+
+@pytest.mark.parametrize("method", RIGID_METHODS)
+def test_pose_follows_the_full_equations(method):
+    T, h = 2.0, 0.001
+    body = CLEBSCH_BODY if method.startswith("p2") else BODY
+    sol = scipy.integrate.solve_ivp(full_equations, (0, T), np.concatenate([X0, R0.ravel(), r0]),
+                                    method="DOP853", rtol=1e-12, atol=1e-12,
+                                    args=(FORCES, body))
+    want = sol.y[:, -1]
+    x, R, r = integrate_rigid(body, X0, R0, r0, h, round(T / h), method, round(T / h), FORCES)
+    got = np.concatenate([x[-1], R[-1].ravel(), r[-1]])
+    assert np.max(np.abs(got - want)) < 1e-4 * np.max(np.abs(want))
+
+
+@pytest.mark.parametrize("method", ["kahan", "midpoint", "rk4"])
+def test_cayley_pose_is_orthogonal_and_second_order(method):
+    T = 1.0
+    ref = integrate_rigid(BODY, X0, R0, r0, 0.001, 1000, "splitting4", 1000, FORCES)
+    errs = []
+    for h in (0.02, 0.01):
+        out = integrate_rigid(BODY, X0, R0, r0, h, round(T / h), method, round(T / h), FORCES)
+        R = out[1][-1]
+        assert np.max(np.abs(R.T @ R - np.eye(3))) < 1e-14
+        errs.append(max(np.max(np.abs(a[-1] - b[-1])) for a, b in zip(out, ref)))
+    assert 1.7 < np.log2(errs[0] / errs[1]) < 2.5, errs
+
+
+@pytest.mark.parametrize("kwargs,name", [
+    (dict(body=ClebschSystem()), "body"), (dict(method="dop853"), "method"),
+    (dict(method="p2-splitting"), "method"), (dict(method="kahan-y"), "method"),
+    (dict(R0=2 * np.eye(3)), "R0"),
+    (dict(R0=np.eye(2)), "R0"), (dict(r0=[0, 0]), "r0"), (dict(r0=[0, np.nan, 0]), "r0"),
+    (dict(forces=[(np.zeros(3),)]), "forces"),
+    (dict(forces=[([0, 0, np.inf], [0, 0, 0])]), "forces"),
+    (dict(x0=np.zeros((2, 6))), "x0"), (dict(h=0.0), "h"), (dict(steps=-2), "steps"),
+])
+def test_rigid_bad_input_names_the_argument(kwargs, name):
+    args = dict(body=BODY, x0=X0, R0=R0, r0=r0, h=0.01, steps=3, method="splitting") | kwargs
+    with pytest.raises(ValueError, match=f"^{name}:"):
+        integrate_rigid(**args)

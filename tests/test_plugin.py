@@ -1,0 +1,253 @@
+"""The native clebsch.kirchhoff plugin: equal to the Python reference, refusals, use."""
+
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+from mujoco import rollout
+
+import plugin
+from plugin import callback
+from plugin import models as pm
+from plugin.cli import main
+
+BODY = """
+    <body name="{name}" pos="{pos}">
+      <freejoint/>
+      <inertial pos="{ipos}" quat="{iquat}" mass="{mass}" diaginertia="0.3 0.4 0.5"/>
+      <geom type="ellipsoid" size="{size}" pos="{gpos}" quat="{gquat}" contype="0" conaffinity="0"/>
+      <geom type="box" size="0.05 0.05 0.05" pos="0.1 0 0" mass="0" contype="0" conaffinity="0"/>
+      <plugin instance="{instance}"/>
+    </body>"""
+
+
+def model_xml(bodies, instances=(("fluid", 1000.0, "false"),), option='gravity="0 0 -9.81"',
+              extra_config=""):
+    inst = "".join(f'<instance name="{n}"><config key="density" value="{d}"/>'
+                   f'<config key="buoyancy" value="{b}"/>{extra_config}</instance>'
+                   for n, d, b in instances)
+    return (f'<mujoco><extension><plugin plugin="clebsch.kirchhoff">{inst}</plugin></extension>'
+            f'<option {option}/><worldbody>{"".join(bodies)}</worldbody></mujoco>')
+
+
+def offset_body(name="b", instance="fluid", **kw):
+    args = dict(name=name, pos="0 0 1", ipos="0.02 -0.01 0.03", iquat="0.9 0.1 0.3 0.2",
+                mass="7", size="0.3 0.2 0.1", gpos="0.05 0.02 -0.03", gquat="0.8 0.3 -0.2 0.1",
+                instance=instance)
+    args.update(kw)
+    return BODY.format(**args)
+
+
+def random_state(m, d, seed):
+    rng = np.random.default_rng(seed)
+    for j in range(m.njnt):
+        q = m.jnt_qposadr[j]
+        d.qpos[q:q + 3] = rng.normal(size=3)
+        quat = rng.normal(size=4)
+        d.qpos[q + 3:q + 7] = quat / np.linalg.norm(quat)
+    d.qvel[:] = rng.normal(size=m.nv) * 2
+    d.xfrc_applied[1:] = rng.normal(size=(m.nbody - 1, 6))
+    d.qfrc_applied[:] = rng.normal(size=m.nv)
+
+
+def native_and_python(xml, seed):
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    random_state(m, d, seed)
+    mujoco.mj_forward(m, d)
+    bodies = callback.fluid_bodies(m)
+    python = np.zeros(m.nv)
+    for fb in bodies:
+        python[fb.dof:fb.dof + 6] = callback.fluid_wrench(fb, m, d)
+    return d.qfrc_passive.copy(), python
+
+
+XMLS = {
+    "offset": model_xml([offset_body()]),
+    "buoyancy": model_xml([offset_body()], instances=(("fluid", 1025.0, "true"),)),
+    "two_instances": model_xml(
+        [offset_body("a"), offset_body("b", "sea", gquat="1 0 0 0"), offset_body("c", "sea")],
+        instances=(("fluid", 1000.0, "false"), ("sea", 1025.0, "true"))),
+    "explicit": model_xml([offset_body()], extra_config='<config key="mass" value="1 2 3"/>'
+                          '<config key="inertia" value="0.1 0.2 0.3"/>'),
+}
+
+
+@pytest.mark.parametrize("name", [*XMLS, "clebsch_ellipsoid", "heavy_ellipsoid"])
+def test_native_equals_python_reference(name):
+    xml = XMLS[name] if name in XMLS else pm.resolve(name).read_text()
+    for seed in range(3):
+        native, python = native_and_python(xml, seed)
+        assert np.max(np.abs(native - python)) <= 1e-12 * np.max(np.abs(python))
+
+
+def test_python_callback_through_mujoco_equals_native():
+    path = pm.resolve("kirchhoff_ellipsoid")
+    m = pm.compile_spec(pm.load_spec(path), path)
+    bare = pm.compile_spec(pm.without_plugin(pm.load_spec(path)), path)
+    assert bare.nplugin == 0
+    d, e = mujoco.MjData(m), mujoco.MjData(bare)
+    random_state(m, d, 5)
+    e.qpos[:], e.qvel[:] = d.qpos, d.qvel
+    e.xfrc_applied[:], e.qfrc_applied[:] = d.xfrc_applied, d.qfrc_applied
+    mujoco.mj_forward(m, d)
+    with callback.installed(callback.fluid_bodies(m)):
+        mujoco.mj_forward(bare, e)
+    np.testing.assert_allclose(e.qfrc_passive, d.qfrc_passive, rtol=1e-12, atol=0)
+
+
+def test_wrench_is_exact_kirchhoff_acceleration():
+    """Independent of the plugin's formula: the acceleration MuJoCo computes with the
+    wrench equals Kirchhoff's right-hand side of the models layer."""
+    from models.ellipsoid import kirchhoff_body
+    m = mujoco.MjModel.from_xml_path(str(pm.resolve("kirchhoff_ellipsoid")))
+    d = mujoco.MjData(m)
+    random_state(m, d, 2)
+    d.xfrc_applied[:] = 0
+    d.qfrc_applied[:] = 0
+    mujoco.mj_forward(m, d)
+    fb = callback.fluid_bodies(m)[0]
+    body = kirchhoff_body(fb.semi_axes, fb.density, fb.mass, m.body_inertia[fb.body])
+    R = d.xmat[fb.body].reshape(3, 3)
+    v, w = R.T @ d.qvel[:3], d.qvel[3:]
+    x = np.concatenate([body.m * v, body.J * w])
+    dp, dM = np.split(body.X(x), 2)
+    # qacc: world linear acceleration of the origin, body angular acceleration
+    np.testing.assert_allclose(d.qacc[3:], dM / body.J, rtol=1e-10)
+    # d(R^T v_world)/dt = R^T a_world - w x v_body
+    np.testing.assert_allclose(R.T @ d.qacc[:3], dp / body.m + np.cross(w, v), rtol=1e-10)
+
+
+BAD = {
+    "no free joint": (model_xml([offset_body().replace("<freejoint/>", '<joint type="ball"/>')]),
+                      "body 'b'.*free joint"),
+    "no ellipsoid": (model_xml([offset_body().replace('type="ellipsoid"', 'type="sphere"')]),
+                     "body 'b'.*exactly one ellipsoid geom, found 0"),
+    "zero density": (model_xml([offset_body()], instances=(("fluid", 0.0, "false"),)),
+                     "density must be a positive number"),
+    "negative density": (model_xml([offset_body()], instances=(("fluid", -5, "false"),)),
+                         "density must be a positive number"),
+    "double counting": (model_xml([offset_body()], option='density="1.2"'),
+                        "body 'b'.*opt.density = 1.2 > 0.*double counting"),
+    "bad buoyancy": (model_xml([offset_body()], instances=(("fluid", 1000, "yes"),)),
+                     "buoyancy must be 'true' or 'false'"),
+}
+
+
+@pytest.mark.parametrize("case", BAD)
+def test_bad_configuration_refused_at_compile(case):
+    xml, match = BAD[case]
+    with pytest.raises(ValueError, match=match):
+        mujoco.MjModel.from_xml_string(xml)
+
+
+def test_non_positive_semi_axis_refused_at_init(tmp_path, monkeypatch):
+    # MuJoCo's compiler refuses such a size itself; an edit after compiling reaches
+    # the plugin, which refuses at mj_makeData (MuJoCo's error, the warning names the body)
+    monkeypatch.chdir(tmp_path)  # MuJoCo's default log file
+    m = mujoco.MjModel.from_xml_string(XMLS["offset"])
+    m.geom_size[0, 1] = 0.0
+    seen = []
+    mujoco.set_mju_user_warning(seen.append)
+    try:
+        with pytest.raises(mujoco.FatalError, match="plugin->init failed"):
+            mujoco.MjData(m)
+    finally:
+        mujoco.set_mju_user_warning(None)
+    assert any("body 'b'" in s and "semi-axes must be positive" in s for s in seen)
+
+
+@pytest.mark.parametrize("case", ["no free joint", "no ellipsoid", "double counting"])
+def test_bad_configuration_refused_by_simulation_and_cli(case, tmp_path, capsys):
+    xml, match = BAD[case]
+    path = tmp_path / "bad.xml"
+    path.write_text(xml)
+    from plugin.simulation import Simulation
+    with pytest.raises(ValueError, match=match):
+        Simulation(str(path), "mujoco-rk4", 0.001)
+    out = tmp_path / "out.json"
+    capsys.readouterr()
+    rc = main(["simulate", "--model", str(path), "--method", "mujoco-rk4", "--json", str(out),
+               "--no-progress"])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(lines) == 1 and "body 'b'" in lines[0], lines
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("integrator", ["EULER", "IMPLICITFAST", "RK4"])
+def test_works_with_mujocos_integrators(integrator):
+    m = mujoco.MjModel.from_xml_string(XMLS["two_instances"].replace(
+        'gravity="0 0 -9.81"', 'gravity="0 0 0"'))
+    m.opt.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{integrator}")
+    d = mujoco.MjData(m)
+    bodies = callback.fluid_bodies(m)
+    assert [fb.name for fb in bodies] == ["a", "b", "c"]
+
+    def impulse_sq():
+        mujoco.mj_forward(m, d)
+        out = []
+        for fb in bodies:
+            P = fb.total @ callback.twist(fb, d.xmat[fb.body], d.qvel[fb.dof:fb.dof + 6])
+            out.append(P[:3] @ P[:3])
+        return np.array(out)
+
+    def drift(h, duration=0.4):
+        random_state(m, d, 1)
+        d.qvel[:] *= 0.5
+        d.xfrc_applied[:] = 0
+        d.qfrc_applied[:] = 0
+        m.opt.timestep = h
+        start = impulse_sq()
+        for _ in range(round(duration / h)):
+            mujoco.mj_step(m, d)
+        return np.abs(impulse_sq() / start - 1)
+
+    coarse, fine = drift(2e-3), drift(1e-3)
+    # half the step: first order halves the drift, RK4 divides it by 16
+    low, high = (10, 24) if integrator == "RK4" else (1.6, 2.5)
+    assert np.all((low < coarse / fine) & (coarse / fine < high)), coarse / fine
+    assert np.all(coarse < (1e-7 if integrator == "RK4" else 0.1)), coarse
+
+
+def test_rollout_on_several_threads_equals_one_thread():
+    m = mujoco.MjModel.from_xml_string(XMLS["two_instances"])
+    m.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    datas = [mujoco.MjData(m) for _ in range(3)]
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    states = []
+    for seed in range(6):
+        random_state(m, datas[0], seed)
+        s = np.empty(mujoco.mj_stateSize(m, spec))
+        mujoco.mj_getState(m, datas[0], s, spec)
+        states.append(s)
+    states = np.array(states)
+    with rollout.Rollout(nthread=3) as r:
+        threaded, _ = r.rollout(m, datas, states, nstep=300)
+    single, _ = rollout.rollout(m, datas[0], states, nstep=300)
+    np.testing.assert_array_equal(threaded, single)
+    assert np.all(np.isfinite(single))
+
+
+def test_library_loads_by_path_in_another_process():
+    code = ("import mujoco, sys; mujoco.mj_loadPluginLibrary(sys.argv[1]); "
+            "m = mujoco.MjModel.from_xml_path(sys.argv[2]); d = mujoco.MjData(m); "
+            "mujoco.mj_forward(m, d); print(m.nplugin, abs(d.qfrc_passive).sum() > 0)")
+    proc = subprocess.run([sys.executable, "-c", code, plugin.PLUGIN_LIBRARY,
+                           str(pm.resolve("heavy_ellipsoid"))], capture_output=True, text=True,
+                          cwd="/")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["1", "True"]
+
+
+def test_bench_section_reports_its_keys():
+    from types import SimpleNamespace
+
+    from plugin import bench_plugin
+    result = bench_plugin.run(SimpleNamespace(quick=True))
+    assert set(result["plugin"]) == {"native_us_per_step", "python_us_per_step",
+                                     "builtin_us_per_step", "native_over_builtin"}
+    assert all(v > 0 for v in result["plugin"].values())
+    assert "native / built-in" in bench_plugin.table(result)

@@ -1,0 +1,134 @@
+"""plugin.Simulation: force mode, the built-in comparison, drive mode, the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+from plugin.cli import main
+from plugin.simulation import Simulation
+
+CONSERVED = ("p_sq", "p_dot_M", "energy", "clebsch_F4")
+
+
+@pytest.fixture(scope="module")
+def rk4_20s():
+    return Simulation("clebsch_ellipsoid", "mujoco-rk4", 0.001).run(20.0, record_every=10)
+
+
+def test_force_mode_rk4_keeps_the_integrals(rk4_20s):
+    s = rk4_20s.summary()
+    assert rk4_20s.steps == 20000
+    for name in CONSERVED:
+        assert s[name]["max_rel_drift"] < 1e-8, (name, s[name])
+
+
+def test_builtin_fluid_model_drifts_by_much_more(rk4_20s):
+    builtin = Simulation("clebsch_ellipsoid", "mujoco-builtin", 0.001).run(20.0,
+                                                                          record_every=10)
+    b, p = builtin.summary(), rk4_20s.summary()
+    assert b["energy"]["initial"] == pytest.approx(p["energy"]["initial"], rel=1e-14)
+    for name in ("p_dot_M", "energy"):
+        assert b[name]["max_rel_drift"] > 1e-2, (name, b[name])
+        assert b[name]["max_rel_drift"] > 1e5 * p[name]["max_rel_drift"]
+
+
+def test_drive_mode_splitting_keeps_the_lie_poisson_integrals():
+    r = Simulation("clebsch_ellipsoid", "splitting", 0.001).run(20.0, record_every=10)
+    s = r.summary()
+    for name in ("p_sq", "p_dot_M", "impulse_world", "angular_impulse_world"):
+        assert s[name]["max_rel_drift"] < 1e-12, (name, s[name])
+
+
+def test_drive_mode_follows_force_mode_rk4():
+    drive = Simulation("clebsch_ellipsoid", "splitting", 0.001).run(1.0)
+    force = Simulation("clebsch_ellipsoid", "mujoco-rk4", 0.001).run(1.0)
+    a, b = drive.bodies["ellipsoid"], force.bodies["ellipsoid"]
+    assert drive.steps == force.steps == 1000
+    np.testing.assert_allclose(a.position, b.position, rtol=0, atol=1e-6)
+    sign = np.sign(np.sum(a.quaternion * b.quaternion, axis=1))[:, None]
+    np.testing.assert_allclose(a.quaternion, sign * b.quaternion, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(a.p_world, b.p_world, rtol=0, atol=1e-6 * np.abs(b.p_world).max())
+
+
+def test_drive_mode_writes_the_state_back_to_mujoco():
+    sim = Simulation("kirchhoff_ellipsoid", "splitting4", 0.001)
+    r = sim.run(0.5)
+    track = r.bodies["ellipsoid"]
+    np.testing.assert_allclose(sim.data.xpos[1], track.position[-1], atol=1e-12)
+    q = sim.data.xquat[1]
+    assert abs(abs(q @ track.quaternion[-1]) - 1) < 1e-12
+
+
+def test_heavy_ellipsoid_keeps_energy_with_potential():
+    r = Simulation("heavy_ellipsoid", "mujoco-rk4", 0.001).run(5.0, record_every=10)
+    assert list(r.integrals) == ["energy"]
+    assert r.summary()["energy"]["max_rel_drift"] < 1e-9
+    euler = Simulation("heavy_ellipsoid", "mujoco-euler", 0.001).run(5.0, record_every=10)
+    assert euler.summary()["energy"]["max_rel_drift"] > 1e3 * r.summary()["energy"][
+        "max_rel_drift"]
+
+
+def test_drive_mode_refuses_a_body_with_an_offset_centre_of_mass():
+    with pytest.raises(ValueError, match="body 'ellipsoid'.*centre of mass"):
+        Simulation("heavy_ellipsoid", "splitting")
+
+
+def test_result_json_and_interrupt():
+    sim = Simulation("clebsch_ellipsoid", "mujoco-euler", 0.001, qvel=[0, 0, 0, 1, 0.1, 0])
+
+    def stop(step, total):
+        raise KeyboardInterrupt
+
+    r = sim.run(100.0, progress=stop)  # the first progress call comes after ~0.1 s
+    assert r.interrupted and 0 < r.steps < 100000
+    assert len(r.times) == r.steps + 1
+    assert set(r.to_json()) == {"model", "method", "dt", "steps", "wall_s", "steps_per_s",
+                                "integrals"}
+    assert set(r.to_json()["integrals"]["energy"]) == {"initial", "max_rel_drift",
+                                                       "final_rel_drift"}
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(method="nope"), "--method"), (dict(dt=0), "--dt"), (dict(dt=float("inf")), "--dt"),
+    (dict(qvel=[1, 2, 3]), "--qvel"), (dict(qvel=[0, 0, 0, 0, 0, np.nan]), "--qvel"),
+    (dict(model="no_such_model"), "--model"),
+])
+def test_bad_input_is_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        Simulation(**{"model": "clebsch_ellipsoid", "method": "mujoco-rk4", **kwargs})
+
+
+def cli(capsys, *args):
+    """``clebsch simulate ARGS`` in this process: (exit code, stdout, stderr)."""
+    capsys.readouterr()
+    rc = main(["simulate", *args])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_cli_writes_the_json_contract(tmp_path, capsys):
+    out = tmp_path / "run.json"
+    rc, _, err = cli(capsys, "--model", "clebsch_ellipsoid", "--method", "mujoco-rk4",
+                     "--dt", "0.002", "--duration", "1", "--qvel", "0.1,0,0,1,0.5,0",
+                     "--json", str(out), "--no-progress", "--no-rrd")
+    assert rc == 0, err
+    data = json.loads(out.read_text())
+    assert list(data) == ["model", "method", "dt", "steps", "wall_s", "steps_per_s",
+                          "integrals"]
+    assert data["model"] == "clebsch_ellipsoid" and data["steps"] == 500
+    assert set(data["integrals"]) == {*CONSERVED, "impulse_world", "angular_impulse_world"}
+
+
+@pytest.mark.parametrize("args", [
+    ["--model", "missing.xml"], ["--dt", "0"], ["--duration", "-1"], ["--qvel", "1,2,x"],
+    ["--qvel", "0,0,0,0,0,inf"], ["--method", "bogus"], ["--model", "bad.xml"],
+])
+def test_cli_bad_input_exits_2_with_one_line(args, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "bad.xml").write_text("<mujoco><worldbody>")
+    out = tmp_path / "run.json"
+    rc, _, err = cli(capsys, *args, "--json", str(out), "--no-progress")
+    assert rc == 2, err
+    assert len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
