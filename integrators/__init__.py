@@ -6,7 +6,8 @@
 (:data:`SPECS`): a kind, the field it discretises, and for the splittings the
 composition (``tables.COMPOSITIONS``) of the symmetric basic step. The default path
 runs the native loops of ``integrators._native``; ``backend="numpy"`` runs the
-reference of ``integrators.reference``.
+reference of ``integrators.reference``, the only path of a coupled body (a full mass
+matrix: the native loops and the splittings need the diagonal energy).
 """
 
 from __future__ import annotations
@@ -106,6 +107,10 @@ def _check_state(x0, dim: int, name: str = "x0") -> np.ndarray:
 def _check_system(system, spec: MethodSpec, method: str):
     if not isinstance(system, (ClebschSystem, EulerTop, KirchhoffBody)):
         raise ValueError(f"system: {system!r} is not a ClebschSystem, EulerTop or KirchhoffBody")
+    if _coupled(system) and spec.kind in ("splitting", "p2"):
+        raise ValueError(f"method: {method!r} needs a diagonal kinetic energy (its exact "
+                         "sub-flows are rotations about the body axes), but this body's mass "
+                         "matrix couples p and M or mixes the axes; use kahan, midpoint or rk4")
     if not spec.clebsch_only or isinstance(system, ClebschSystem):
         return
     if spec.kind == "p2" and isinstance(system, KirchhoffBody):
@@ -115,6 +120,20 @@ def _check_system(system, spec: MethodSpec, method: str):
                          f"(the bracket P2 lives in the paper's normal form), not {system!r}")
     raise ValueError(f"method: {method!r} applies only to a ClebschSystem "
                      f"(it needs the field Y or the bracket P2), not to {system!r}")
+
+
+def _coupled(system) -> bool:
+    """A body with a full mass matrix: only the numpy reference of the one-step methods
+    applies (the native loops and the splittings need the diagonal energy)."""
+    return isinstance(system, KirchhoffBody) and system.coupled
+
+
+def _check_backend(backend, system):
+    if backend not in ("auto", "native", "numpy"):
+        raise ValueError(f"backend: expected 'auto', 'native' or 'numpy', got {backend!r}")
+    if backend == "native" and _coupled(system):
+        raise ValueError("backend: the native loops need a diagonal kinetic energy; a body "
+                         "with a full mass matrix runs on 'numpy' (or 'auto')")
 
 
 def _threads(batch: int, threads: int | None) -> int:
@@ -139,8 +158,7 @@ def integrate(system, x0, h, steps, method, record_every=1, *, backend="auto", t
     _check_system(system, spec, method)
     h, steps, every = _check_run(h, steps, record_every)
     x = _check_state(x0, system.dim)
-    if backend not in ("auto", "native", "numpy"):
-        raise ValueError(f"backend: expected 'auto', 'native' or 'numpy', got {backend!r}")
+    _check_backend(backend, system)
     if isinstance(system, KirchhoffBody) and spec.kind == "p2":
         nf = _normal_form(system)  # z = sign (s p, M) follows the paper's X(+-a)
         z = integrate(nf.system, nf.to_paper(x), h, steps, method, every, backend=backend,
@@ -158,7 +176,7 @@ def integrate(system, x0, h, steps, method, record_every=1, *, backend="auto", t
         out = np.array([[[float(v) for v in s] for s in ref.taylor_reference(terms, xi, times)]
                         for xi in xb]).transpose(1, 0, 2).reshape(nrec, len(xb), system.dim)
     else:
-        native = _native is not None and backend != "numpy"
+        native = _native is not None and backend != "numpy" and not _coupled(system)
         if backend == "native" and _native is None:
             raise ValueError("backend: the native module integrators._native is not built")
         if native or spec.kind in ("splitting", "p2"):
@@ -308,7 +326,9 @@ def integrate_rigid(body, x0, R0, r0, h, steps, method, record_every=1, forces=(
     ``kahan``, ``midpoint``, ``rk4`` and, for a body in Clebsch's case (``mu != 0``),
     ``p2-splitting`` and ``p2-splitting4`` advance ``(p, M)`` and rebuild ``R`` by the
     Cayley transform of ``h w`` at the mean ``M`` (exactly orthogonal, second order),
-    ``r`` by the trapezoidal rule.
+    ``r`` by the trapezoidal rule. A coupled body (``KirchhoffBody.from_mass_matrix``,
+    ``(v, w) = K (p, M)``) runs ``kahan``, ``midpoint`` and ``rk4`` on the numpy reference
+    with the twist from ``body.velocity``; the splittings refuse it.
 
     Returns ``(x, R, r)`` of shapes ``(n, 6)``, ``(n, 3, 3)``, ``(n, 3)``,
     ``n = 1 + steps // record_every``.
@@ -326,8 +346,10 @@ def integrate_rigid(body, x0, R0, r0, h, steps, method, record_every=1, forces=(
         raise ValueError(f"x0: expected shape (6,) for one body, got {x.shape}")
     R, r = _check_pose(R0, r0)
     F = _check_forces(forces)
-    if backend not in ("auto", "native", "numpy"):
-        raise ValueError(f"backend: expected 'auto', 'native' or 'numpy', got {backend!r}")
+    _check_backend(backend, body)
+    if body.coupled:  # the numpy reference of the one-step method, twist from dH
+        return _rigid_cayley(_reference_step(spec, body.X, body.DX, 6), body.velocity,
+                             x, R, r, F, h, steps, every)
     form = structure.kirchhoff_form(body)
     if spec.kind == "splitting":
         pieces = structure.lie_poisson_pieces(form)
@@ -340,7 +362,10 @@ def integrate_rigid(body, x0, R0, r0, h, steps, method, record_every=1, forces=(
             blocks, ks, ws = _native_sequence(pieces, seq)
             return _native.rigid_run(x, R, r, blocks, ks, ws, form.B, F, h, steps, every)
         return _rigid_reference(pieces, seq, form, x, R, r, F, h, steps, every)
-    return _rigid_cayley(body, spec, form, x, R, r, F, h, steps, every, backend)
+    name = _name_of(spec)
+    return _rigid_cayley(lambda y, t: integrate(body, y, t, 1, name, backend=backend)[1],
+                         lambda y: np.concatenate([form.B * y[:3], form.A * y[3:]]),
+                         x, R, r, F, h, steps, every)
 
 
 def _kick(x, R, F, t):
@@ -381,17 +406,19 @@ def _skew(w):
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
-def _rigid_cayley(body, spec, form, x, R, r, F, h, steps, every, backend):
+def _rigid_cayley(advance, velocity, x, R, r, F, h, steps, every):
+    """``advance(x, h)``: one free step of ``(p, M)``; ``velocity(x)``: the twist
+    ``(v, w)``, linear in ``x``."""
     n = 1 + steps // every
     xs, Rs, rs = np.empty((n, 6)), np.empty((n, 3, 3)), np.empty((n, 3))
     xs[0], Rs[0], rs[0] = x, R, r
     for s in range(1, steps + 1):
         if len(F):
             x = _kick(x, R, F, 0.5 * h)
-        x_new = integrate(body, x, h, 1, _name_of(spec), backend=backend)[1]
-        w = form.A * 0.5 * (x[3:] + x_new[3:])
+        x_new = advance(x, h)
+        w = velocity(0.5 * (x + x_new))[3:]
         R_new = R @ _cayley(_skew(h * w))
-        r = r + 0.5 * h * (R @ (form.B * x[:3]) + R_new @ (form.B * x_new[:3]))
+        r = r + 0.5 * h * (R @ velocity(x)[:3] + R_new @ velocity(x_new)[:3])
         x, R = x_new, R_new
         if len(F):
             x = _kick(x, R, F, 0.5 * h)

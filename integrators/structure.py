@@ -126,9 +126,13 @@ def p2_pieces(system: ClebschSystem) -> list[Piece]:
     return pieces(num, np.concatenate([system.a - s, np.ones(3)]))
 
 
-# the order in which the pieces are composed; the first piece's two half flows of
-# neighbouring steps merge, so a rotation there saves one rotation per step
-LIE_POISSON_ORDER = (3, 0, 1, 2, 4, 5)
+# the order in which the pieces are composed (Lie-Trotter step; the Strang step runs it
+# forth and back). The first piece's sub-flows of neighbouring stages merge, and so do
+# the last piece's, so rotations sit at both ends; the three drifts (they commute, and
+# are shears: cheap) in between. Of the orders with this shape, rotation 1 first and
+# rotation 2 last gave the least error for the order-4 compositions (measured on the
+# Clebsch system and on physical bodies).
+LIE_POISSON_ORDER = (3, 0, 1, 2, 5, 4)
 P2_ORDER = (0, 1, 2, 3, 4, 5)
 
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
+
 
 def triple_jump(order: int) -> tuple[float, float, float]:
     """Yoshida's triple jump: raises a symmetric method of order ``order`` to
@@ -24,22 +26,71 @@ def suzuki_fractal(order: int) -> tuple[float, ...]:
     return (p, p, 1.0 - 4.0 * p, p, p)
 
 
+def mclachlan5(g1: float = 0.28) -> tuple[float, ...]:
+    """McLachlan's five-stage order-4 composition ``(g1, g2, g3, g2, g1)`` of a
+    symmetric second-order method (SIAM J. Sci. Comput. 16, 1995; Hairer, Lubich and
+    Wanner, sec. V.3.2): ``g1 = 0.28`` near the least error, ``g2`` the root near 0.63
+    of ``2 g1^3 + 2 g2^3 + (1 - 2 g1 - 2 g2)^3 = 0`` (the order-4 condition)."""
+    # the cubic in g2, expanded: 2 g2^3 + (c - 2 g2)^3 + 2 g1^3 with c = 1 - 2 g1
+    c = 1.0 - 2.0 * g1
+    roots = np.roots([-6.0, 12.0 * c, -6.0 * c * c, c**3 + 2.0 * g1**3])
+    g2 = float(min(roots[np.abs(roots.imag) < 1e-12].real, key=lambda r: abs(r - 0.63)))
+    f = 2.0 * g1**3 + 2.0 * g2**3 + (c - 2.0 * g2) ** 3
+    g2 -= f / (6.0 * g2**2 - 6.0 * (c - 2.0 * g2) ** 2)  # one Newton step polishes the root
+    return (g1, g2, 1.0 - 2.0 * (g1 + g2), g2, g1)
+
+
 def nest(outer: Sequence[float], inner: Sequence[float]) -> tuple[float, ...]:
     """The composition of compositions: each stage of ``outer`` run as ``inner``."""
     return tuple(o * i for o in outer for i in inner)
 
 
-#: Step-size fractions of symmetric compositions of a symmetric second-order step.
+def symmetric(gammas: Sequence[float]) -> tuple[float, ...]:
+    """The composition ``S(g_1 h) ... S(g_s h)`` of the symmetric step
+    ``S(h) = Phi*(h/2) Phi(h/2)`` as the alternating fractions of :func:`compose`."""
+    return tuple(a for g in gammas for a in (0.5 * g, 0.5 * g))
+
+
+def from_partitioned(a: Sequence[float], b: Sequence[float]) -> tuple[float, ...]:
+    """The alternating fractions of a symmetric partitioned splitting
+    ``e^{a1 h A} e^{b1 h B} e^{a2 h A} ... e^{b1 h B} e^{a1 h A}`` given by its first
+    halves ``a = (a1, ..., a_m)``, ``b = (b1, ..., b_m)`` (the middle ``A`` stage follows
+    from ``sum a = 1``): with ``Phi = e^{hB} e^{hA}``, ``Phi(al_1 h)`` then
+    ``Phi*(al_2 h)`` gives ``e^{al_1 A} e^{(al_1 + al_2) B} e^{(al_2 + al_3) A} ...``,
+    so the same fractions compose any first-order splitting ``Phi`` into a method of the
+    same order (McLachlan 1995)."""
+    al = []
+    for ai, bi in zip(a, b):
+        al.append(ai - (al[-1] if al else 0.0))
+        al.append(bi - al[-1])
+    return (*al, *al[::-1])
+
+
+# Blanes and Moan's optimised order-4 partitioned Runge-Kutta method with six stages
+# (J. Comput. Appl. Math. 142, 2002, their S6): the first halves of (a, b); the middle
+# a4 = 1 - 2 (a1 + a2 + a3) and b3 = 1/2 - b1 - b2 make each set add up to one.
+_BM_A = (0.0792036964311957, 0.353172906049774, -0.0420650803577195)
+_BM_B = (0.209515106613362, -0.143851773179818)
+BLANES_MOAN_S6 = (_BM_A, (*_BM_B, 0.5 - sum(_BM_B)))
+
+#: Step-size fractions ``(al_1, ..., al_n)`` of alternating compositions
+#: ``Phi(al_1 h)``, ``Phi*(al_2 h)``, ``Phi(al_3 h)``, ... of the Lie-Trotter step ``Phi`` of
+#: a splitting and its adjoint (see :func:`compose`). The Strang step is ``(1/2, 1/2)``;
+#: each ``...4`` set is of order 4, each ``...6`` of order 6.
 COMPOSITIONS = {
-    "strang": (1.0,),
-    "yoshida4": triple_jump(2),
-    "suzuki4": suzuki_fractal(2),
-    "yoshida6": nest(triple_jump(2), triple_jump(4)),
-    "suzuki6": nest(suzuki_fractal(2), suzuki_fractal(4)),
+    "strang": symmetric((1.0,)),
+    "yoshida4": symmetric(triple_jump(2)),
+    "suzuki4": symmetric(suzuki_fractal(2)),
+    "mclachlan4": symmetric(mclachlan5()),
+    "blanes-moan4": from_partitioned(*BLANES_MOAN_S6),
+    "yoshida6": symmetric(nest(triple_jump(2), triple_jump(4))),
+    "suzuki6": symmetric(nest(suzuki_fractal(2), suzuki_fractal(4))),
 }
 
-#: The composition behind each ``...4`` method.
-ORDER4 = "suzuki4"
+#: The composition behind each ``...4`` method: of the order-4 sets above it has the
+#: least energy and trajectory error at equal cost on the Clebsch system and on physical
+#: bodies (measured in ``clebsch bench --only steppers``, "order-4 compositions").
+ORDER4 = "blanes-moan4"
 
 
 def strang(pieces: Sequence) -> list[tuple[object, float]]:
@@ -52,18 +103,23 @@ def strang(pieces: Sequence) -> list[tuple[object, float]]:
     return half + [(pieces[-1], 1.0)] + half[::-1]
 
 
-def compose(sequence: Sequence[tuple[object, float]], gammas: Sequence[float]
+def compose(sequence: Sequence[tuple[object, float]], fractions: Sequence[float]
             ) -> list[tuple[object, float]]:
-    """The sequence of ``S(gamma_1 h) ... S(gamma_s h)``; neighbouring sub-flows of the
-    same piece are merged (their flows commute), so a symmetric ``S`` costs one piece
-    less per extra stage."""
+    """The sequence of ``Phi(al_1 h) Phi*(al_2 h) Phi(al_3 h) ...`` (applied in this
+    order; ``fractions`` from :data:`COMPOSITIONS`), where the symmetric basic
+    ``sequence`` is ``Phi*(h/2) Phi(h/2)``: ``Phi(h)`` is its first half at twice the
+    weights (its middle sub-flow at its own weight), ``Phi*`` the same reversed.
+    Neighbouring sub-flows of the same piece are merged (their flows commute)."""
+    sequence = list(sequence)
+    n = len(sequence)
+    lie = [(p, 2.0 * w) for p, w in sequence[: n // 2]] + list(sequence[n // 2: (n + 1) // 2])
     out: list[tuple[object, float]] = []
-    for g in gammas:
-        for piece, w in sequence:
+    for m, a in enumerate(fractions):
+        for piece, w in (lie if m % 2 == 0 else lie[::-1]):
             if out and out[-1][0] == piece:
-                out[-1] = (piece, out[-1][1] + g * w)
+                out[-1] = (piece, out[-1][1] + a * w)
             else:
-                out.append((piece, g * w))
+                out.append((piece, a * w))
     return out
 
 

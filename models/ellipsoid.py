@@ -87,6 +87,19 @@ def kirchhoff_body(semi_axes, density, mass, inertia) -> KirchhoffBody:
     return KirchhoffBody(*totals(semi_axes, density, mass, inertia))
 
 
+def hull_load(semi_axes, mass, inertia) -> float:
+    """``sum_i S_i / (m r_i^2)`` for the second moments ``S_i = (I_j + I_k - I_i) / 2`` of
+    a body whose centre of mass is the ellipsoid's centre. Some mass distribution inside
+    the ellipsoid has these inertias exactly when every ``S_i >= 0`` (the triangle
+    inequality) and this load is at most 1: every point has ``sum x_i^2 / r_i^2 <= 1``,
+    and masses at the six ends of the axes reach any such ``S``."""
+    r = _triple("semi_axes", semi_axes)
+    m = _positive("mass", mass)
+    I = _triple("inertia", inertia)
+    S = (I.sum() - 2 * I) / 2
+    return float(np.sum(S / r**2) / m)
+
+
 def homogeneous_inertia(semi_axes, mass) -> np.ndarray:
     """Principal inertias of a solid homogeneous ellipsoid: ``m (r_j^2 + r_k^2) / 5``."""
     s = _triple("semi_axes", semi_axes) ** 2
@@ -100,7 +113,8 @@ def clebsch_inertia(semi_axes, density, mass, inertia) -> np.ndarray:
     ``inertia`` gives two principal inertias and ``None`` for the third; the third is
     the one putting the three points ``(J_i, 1/m_i)`` on a line (CONVENTIONS sec. 2).
     Refuses when no physical inertia does: none or many solutions, a non-positive
-    inertia, or one breaking the triangle inequality ``I_i <= I_j + I_k``.
+    inertia, one breaking the triangle inequality ``I_i <= I_j + I_k``, or inertias no
+    mass distribution inside the ellipsoid has (:func:`hull_load` above 1).
     """
     given = [None if v is None else float(v) for v in inertia]
     if len(given) != 3 or sum(v is None for v in given) != 1:
@@ -131,6 +145,12 @@ def clebsch_inertia(semi_axes, density, mass, inertia) -> np.ndarray:
                 f"inertia[{u}]: Clebsch's condition needs {out[u]:.6g}, giving inertias "
                 f"{out.tolist()} that break the triangle inequality "
                 f"(I{n + 1} = {out[n]:.6g} > {others:.6g}): no physical body has them")
+    load = hull_load(semi_axes, mass, out)
+    if load > 1 + 1e-12:
+        raise ValueError(
+            f"inertia[{u}]: Clebsch's condition needs {out[u]:.6g}, giving inertias "
+            f"{out.tolist()} that no mass {float(mass):.6g} inside the ellipsoid can have "
+            f"(sum S_i / (m r_i^2) = {load:.3g} > 1)")
     return out
 
 
@@ -211,6 +231,10 @@ def write_mjcf(model_name: str, bodies: Sequence[EllipsoidBody], density: float,
 WATER = 1000.0
 SEMI_AXES = (0.3, 0.2, 0.1)
 BODY_DENSITY = 800.0
+#: inertias given to the designer for clebsch_ellipsoid (the first is designed): a flat
+#: mass distribution, second moments (0.19, 0.41, 0.013) kg m^2, load 0.68 of the hull's
+#: capacity (:func:`hull_load`). A homogeneous body cannot meet Clebsch's condition here.
+CLEBSCH_GIVEN = (None, 0.2, 0.6)
 
 
 def ready_models() -> dict[str, str]:
@@ -221,7 +245,7 @@ def ready_models() -> dict[str, str]:
     m = BODY_DENSITY * V
     qvel = (0.3, -0.2, 0.1, 1.0, 0.5, -0.8)
     homogeneous = homogeneous_inertia(r, m)
-    designed = clebsch_inertia(r, WATER, m, [None, *homogeneous[1:]])
+    designed = clebsch_inertia(r, WATER, m, CLEBSCH_GIVEN)
     heavy_mass = WATER * V  # neutrally buoyant: gravity and buoyancy only turn it
     heavy_com = (0.0, 0.0, -0.02)
     return {
@@ -230,7 +254,7 @@ def ready_models() -> dict[str, str]:
             [EllipsoidBody("ellipsoid", r, m, tuple(designed), pos=(0, 0, 1), qvel=qvel)],
             WATER, comment=(
                 f"An ellipsoid {r} m of mass {m:.6g} kg in water, inertias {designed.tolist()}:\n"
-                "the third one chosen by models.ellipsoid.clebsch_inertia so that body and\n"
+                "the first one chosen by models.ellipsoid.clebsch_inertia so that body and\n"
                 "fluid meet Clebsch's condition (a fourth integral exists).")),
         "kirchhoff_ellipsoid": write_mjcf(
             "kirchhoff_ellipsoid",

@@ -5,9 +5,14 @@
 
     dM/dt = M x w + p x v,   dp/dt = p x w,   w = dH/dM,  v = dH/dp.
 
-The field is written once, symbolic in the coefficients ``A_i = 1/J_i``,
-``B_i = 1/m_i`` (:data:`SYMBOLIC_FIELD`). Clebsch's case and the map to the paper's
-normal form follow ``CONVENTIONS.md`` sec. 2.
+The field is written once, as the Lie-Poisson field of a Hamiltonian under the bracket
+``P1`` of ``e(3)*`` (:func:`lie_poisson_field`), and applied to two energies: the diagonal
+one, symbolic in ``A_i = 1/J_i``, ``B_i = 1/m_i`` (:data:`SYMBOLIC_FIELD`), and the general
+``H = 1/2 xi^T K xi`` (``xi = (p, M)``, ``K`` the inverse of a symmetric positive-definite
+6x6 mass matrix, symbolic in its 21 entries: :data:`SYMBOLIC_GENERAL_FIELD`), the energy of a
+body whose centre of mass is off the reference point or whose axes are turned
+(:meth:`KirchhoffBody.from_mass_matrix`). Clebsch's case and the map to the paper's normal
+form follow ``CONVENTIONS.md`` sec. 2.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
+import flint
 import numpy as np
 
 from invariants import poly
@@ -30,20 +36,51 @@ def _cross(u, v):
     return [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
 
 
+def lie_poisson_field(H):
+    """Kirchhoff's equations for the Hamiltonian ``H`` (an exact polynomial whose first six
+    generators are the state ``(p, M)``): the Lie-Poisson field of ``P1`` on ``e(3)*``,
+    ``w = dH/dM``, ``v = dH/dp``, ``dp/dt = p x w``, ``dM/dt = M x w + p x v``; state
+    order ``(dp/dt, dM/dt)``."""
+    x = H.context().gens()[:6]
+    p, M = list(x[:3]), list(x[3:])
+    v = [H.derivative(i) for i in range(3)]
+    w = [H.derivative(i) for i in range(3, 6)]
+    dM = [a + b for a, b in zip(_cross(M, w), _cross(p, v))]
+    return _cross(p, w) + dM
+
+
+def _casimirs(x):
+    p1, p2, p3, M1, M2, M3 = x[:6]
+    return [p1**2 + p2**2 + p3**2, p1 * M1 + p2 * M2 + p3 * M3]
+
+
 def _symbolic():
     p1, p2, p3, M1, M2, M3, A1, A2, A3, B1, B2, B3 = RING.gens()
-    p, M = [p1, p2, p3], [M1, M2, M3]
-    w = [A1 * M1, A2 * M2, A3 * M3]
-    v = [B1 * p1, B2 * p2, B3 * p3]
-    dM = [a + b for a, b in zip(_cross(M, w), _cross(p, v))]
-    dp = _cross(p, w)
     half = poly.rational("1/2")
     energy = half * (A1 * M1**2 + A2 * M2**2 + A3 * M3**2 + B1 * p1**2 + B2 * p2**2 + B3 * p3**2)
-    return dp + dM, [p1**2 + p2**2 + p3**2, p1 * M1 + p2 * M2 + p3 * M3, energy]
+    return lie_poisson_field(energy), [*_casimirs(RING.gens()), energy]
 
 
 #: Kirchhoff's field in state order (p, M) and its integrals (|p|^2, p.M, H).
 SYMBOLIC_FIELD, SYMBOLIC_INTEGRALS = _symbolic()
+
+#: The entries ``K_ij`` (``i <= j``, state order p1..M3) of the inverse mass matrix.
+GENERAL_COEFFS = tuple(f"K{i + 1}{j + 1}" for i in range(6) for j in range(i, 6))
+GENERAL_RING = poly.ring(poly.STATE + GENERAL_COEFFS)
+
+
+def _symbolic_general():
+    gens = GENERAL_RING.gens()
+    x, k = gens[:6], dict(zip(GENERAL_COEFFS, gens[6:]))
+    energy = poly.rational("1/2") * sum(
+        (k[f"K{min(i, j) + 1}{max(i, j) + 1}"] * x[i] * x[j] for i in range(6) for j in range(6)),
+        gens[0] - gens[0])
+    return lie_poisson_field(energy), [*_casimirs(gens), energy]
+
+
+#: Kirchhoff's field of ``H = 1/2 xi^T K xi`` and its integrals (|p|^2, p.M, H), symbolic
+#: in the entries of ``K``.
+SYMBOLIC_GENERAL_FIELD, SYMBOLIC_GENERAL_INTEGRALS = _symbolic_general()
 
 
 @dataclass(frozen=True)
@@ -85,20 +122,77 @@ def clebsch_parameters(J: Sequence[float], m: Sequence[float],
     return ClebschParameters(float(lam), float(mu))
 
 
+def _mass_matrix(value) -> np.ndarray:
+    """A symmetric positive-definite 6x6 matrix (symmetrised; definiteness decided
+    exactly, by the leading principal minors of its rational value)."""
+    try:
+        G = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"mass_matrix: not an array of numbers: {value!r}") from None
+    if G.shape != (6, 6) or not np.all(np.isfinite(G)):
+        raise ValueError(f"mass_matrix: expected a finite 6x6 matrix, got shape {G.shape}")
+    if np.max(np.abs(G - G.T)) > 1e-12 * np.max(np.abs(G)):
+        raise ValueError(f"mass_matrix: not symmetric (largest |G - G^T| = "
+                         f"{np.max(np.abs(G - G.T)):.3g})")
+    G = 0.5 * (G + G.T)
+    exact = [[poly.rational(v) for v in row] for row in G]
+    for k in range(1, 7):
+        if flint.fmpq_mat([row[:k] for row in exact[:k]]).det() <= 0:
+            raise ValueError(f"mass_matrix: not positive definite (leading {k}x{k} minor "
+                             "<= 0)")
+    return G
+
+
 class KirchhoffBody:
     """Kirchhoff's equations for total inertias ``J`` and total masses ``m``
-    (body plus fluid); numeric methods take ``x = (p, M)`` of shape ``(..., 6)``."""
+    (body plus fluid); numeric methods take ``x = (p, M)`` of shape ``(..., 6)``.
+
+    :meth:`from_mass_matrix` gives the general body, ``H = 1/2 xi^T K xi`` with ``K`` the
+    inverse of a full 6x6 mass matrix; such a body is ``coupled`` (``J``, ``m`` and
+    ``clebsch`` are None) and has no diagonal ``kirchhoff_coefficients``."""
 
     dim = 6
     names = poly.STATE
+    coupled = False
 
     def __init__(self, J: Sequence[float], m: Sequence[float]):
         self.J = _positive_triple("J", J)
         self.m = _positive_triple("m", m)
         self.clebsch = clebsch_parameters(self.J, self.m)
         self._values = dict(zip(COEFFS, [*(1.0 / self.J), *(1.0 / self.m)]))
+        self._symbolic = (SYMBOLIC_FIELD, SYMBOLIC_INTEGRALS)
+
+    @classmethod
+    def from_mass_matrix(cls, mass_matrix) -> KirchhoffBody:
+        """The body with kinetic energy (body plus fluid) ``1/2 nu^T G nu``, ``G`` the
+        symmetric positive-definite 6x6 ``mass_matrix`` in state order, so that
+        ``xi = (p, M) = G nu`` with ``nu = (v, w)`` the twist of the reference point in
+        body axes. A diagonal ``G`` gives ``KirchhoffBody(J, m)``; otherwise the field is
+        :data:`SYMBOLIC_GENERAL_FIELD` at ``K = G^{-1}``, inverted exactly over Q."""
+        G = _mass_matrix(mass_matrix)
+        if not np.any(G - np.diag(np.diag(G))):
+            return cls(np.diag(G)[3:], np.diag(G)[:3])
+        body = cls.__new__(cls)
+        body.J = body.m = body.clebsch = None
+        body.coupled = True
+        body._mass_matrix = G
+        K = flint.fmpq_mat([[poly.rational(v) for v in row] for row in G]).inv()
+        body._values = {f"K{i + 1}{j + 1}": K[i, j] for i in range(6) for j in range(i, 6)}
+        body._symbolic = (SYMBOLIC_GENERAL_FIELD, SYMBOLIC_GENERAL_INTEGRALS)
+        return body
+
+    @property
+    def mass_matrix(self) -> np.ndarray:
+        """``G`` (6x6, state order): ``diag(m, J)`` for the diagonal body."""
+        if self.coupled:
+            return self._mass_matrix.copy()
+        return np.diag(np.concatenate([self.m, self.J]))
 
     def __repr__(self) -> str:
+        if self.coupled:
+            rows = ", ".join("[" + ", ".join(f"{v:.6g}" for v in row) + "]"
+                             for row in self._mass_matrix)
+            return f"KirchhoffBody.from_mass_matrix([{rows}])"
         return f"KirchhoffBody(J={self.J.tolist()}, m={self.m.tolist()})"
 
     @property
@@ -109,19 +203,25 @@ class KirchhoffBody:
     @property
     def kirchhoff_coefficients(self):
         """``(A, B, sign)``: the field is ``sign`` times Kirchhoff's flow of
-        ``1/2 sum(A_i M_i^2 + B_i p_i^2)``; here ``sign = +1``."""
+        ``1/2 sum(A_i M_i^2 + B_i p_i^2)``; here ``sign = +1``. A coupled body has none."""
+        if self.coupled:
+            raise ValueError("body: the mass matrix is not diagonal (centre of mass off the "
+                             "reference point or axes turned), so the energy has no diagonal "
+                             "coefficients A, B")
         return 1.0 / self.J, 1.0 / self.m, 1.0
 
     def exact(self, obj):
+        """Project symbolic objects onto the body: from :data:`RING` for the diagonal body,
+        from :data:`GENERAL_RING` for a coupled one."""
         return poly.project_all(obj, STATE_RING, self._values)
 
     @cached_property
     def exact_field(self):
-        return self.exact(SYMBOLIC_FIELD)
+        return self.exact(self._symbolic[0])
 
     @cached_property
     def exact_integrals(self):
-        ints = list(self.exact(SYMBOLIC_INTEGRALS))
+        ints = list(self.exact(self._symbolic[1]))
         if self.clebsch is not None:
             p1, p2, p3, M1, M2, M3 = STATE_RING.gens()
             a = [poly.rational(1.0 / j) for j in self.J]
@@ -137,6 +237,7 @@ class KirchhoffBody:
             "field": poly.evaluator(self.exact_field, 6),
             "Dfield": poly.evaluator(poly.jacobian(self.exact_field, 6), 6),
             "integrals": poly.evaluator(self.exact_integrals, 6),
+            "velocity": poly.evaluator(poly.gradient(self.exact_integrals[2], 6), 6),
         }
 
     def X(self, x):
@@ -150,6 +251,10 @@ class KirchhoffBody:
         """``(|p|^2, p.M, H[, F4])`` on the last axis, as named by ``integral_names``."""
         return self._eval["integrals"](x)
 
+    def velocity(self, x):
+        """The body-frame twist ``(v, w) = (dH/dp, dH/dM)`` of the reference point."""
+        return self._eval["velocity"](x)
+
     # the paper's normal form -----------------------------------------------------------
     def normal_form(self) -> NormalForm:
         """The linear map onto the paper's normal form (CONVENTIONS sec. 2, both signs
@@ -157,6 +262,8 @@ class KirchhoffBody:
         ``z = (s p, M)`` onto ``ClebschSystem(-a)`` when ``mu > 0``, with ``a = 1/J``
         and ``s = sqrt(|mu|)``. (``X(-a)`` is Kirchhoff's flow with ``B_i = +a_j a_k``
         forward in time, so a positive ``mu`` maps too.)"""
+        if self.coupled:
+            raise ValueError("body: a coupled mass matrix has no Clebsch normal form")
         if self.clebsch is None:
             raise ValueError(f"body: J={self.J.tolist()}, m={self.m.tolist()} does not meet "
                              "Clebsch's condition")

@@ -33,7 +33,8 @@ def register(sub):
                            "models/sweeps")
     what.add_argument("--report", metavar="RESULTS.jsonl", help="summarise a results file")
     p.add_argument("--out", metavar="RESULTS.jsonl", default=None,
-                   help="results file (JSON Lines; default <spec name>.jsonl here)")
+                   help="results file (JSON Lines; default: <spec file name>.jsonl in the "
+                        "current folder)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run on this Dask scheduler (tcp://host:port) instead of local "
                         "processes")
@@ -61,9 +62,8 @@ def _workers(text):
 def run(args) -> int:
     if args.report:
         return _report(args)
-    for flag in ("png",):
-        if getattr(args, flag):
-            raise ValueError(f"--{flag}: only with --report")
+    if args.png:
+        raise ValueError("--png: only with --report")
     spec = sweep.load_spec(args.spec)
     out = Path(args.out) if args.out else Path(f"{sweep.find_spec(args.spec).stem}.jsonl")
     check_writable(out, "--out")

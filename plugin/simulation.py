@@ -5,12 +5,17 @@ integrates, the native ``clebsch.kirchhoff`` plugin supplies the exact fluid wre
 ``mujoco-builtin``: MuJoCo's own ellipsoid fluid model on the same bodies, no plugin
 (RK4; the comparison). Drive mode (a stepper of ``integrators.RIGID_METHODS``): the
 stepper advances ``(p, M, R, x)`` of each body, the state is written back to
-``qpos``, ``qvel`` and ``mj_forward`` fills the rest of ``mjData``.
+``qpos``, ``qvel`` and ``mj_forward`` fills the rest of ``mjData``. A body whose centre
+of mass is off the ellipsoid's centre, or whose principal axes are turned from the
+ellipsoid's, has a full 6x6 mass matrix about the centre
+(``KirchhoffBody.from_mass_matrix``): drive mode steps it with ``kahan``, ``midpoint`` or
+``rk4``; the splittings refuse it.
 
 Integrals (names are a contract): ``p_sq``, ``p_dot_M``, ``impulse_world``,
 ``angular_impulse_world`` (only without external force), ``energy`` (kinetic of body
 and fluid, plus potential under gravity), ``clebsch_F4`` (bodies meeting Clebsch's
-condition, without external force). With several bodies each is named
+condition, without external force). Under forces whose sum vanishes (a neutrally buoyant
+body) ``impulse_world`` is reported beside ``energy``. With several bodies each is named
 ``<body>/<NAME>``.
 """
 
@@ -143,6 +148,7 @@ class Simulation:
         qvel = _qvel(qvel)
         self.model = pm.compile_spec(pm.load_spec(self.path), self.path)
         self.bodies = callback.fluid_bodies(self.model)
+        self._kirchhoff_bodies: dict[str, KirchhoffBody] = {}
         if not self.bodies:
             raise ValueError(f"--model: {str(self.path)!r} has no body moved by "
                              "clebsch.kirchhoff")
@@ -188,18 +194,31 @@ class Simulation:
             out.append((-fb.density * fb.volume * self.gravity, np.zeros(3)))
         return out
 
+    def _kirchhoff(self, fb) -> KirchhoffBody:
+        """Body plus fluid about the ellipsoid's centre in E: diagonal, or coupled."""
+        if fb.name not in self._kirchhoff_bodies:
+            self._kirchhoff_bodies[fb.name] = KirchhoffBody.from_mass_matrix(fb.total)
+        return self._kirchhoff_bodies[fb.name]
+
     def _drive_setup(self):
         import integrators
 
         setup = []
         for fb in self.bodies:
-            if not fb.diagonal:
-                raise ValueError(
-                    f"--method: drive mode ({self.method}) needs a diagonal mass matrix of body "
-                    f"and fluid, but body {fb.name!r} has its centre of mass "
-                    f"{np.linalg.norm(fb.com):.3g} m from the ellipsoid's centre or its "
-                    "principal axes turned: use a mujoco-* method")
-            body = KirchhoffBody(np.diag(fb.total)[3:], np.diag(fb.total)[:3])
+            body = self._kirchhoff(fb)
+            if body.coupled:
+                try:  # zero steps: the stepper's own check of the method against the body
+                    integrators.integrate_rigid(body, np.zeros(6), np.eye(3), np.zeros(3),
+                                                self.dt, 0, self.method)
+                except ValueError:
+                    d = np.linalg.norm(fb.com)
+                    why = (f"its centre of mass {d:.3g} m from the ellipsoid's centre" if d > 0
+                           else "its principal axes turned from the ellipsoid's")
+                    raise ValueError(
+                        f"--method: {self.method} needs a diagonal mass matrix of body and fluid "
+                        f"(its exact sub-flows are rotations about the ellipsoid's axes), but "
+                        f"body {fb.name!r} has {why}: use kahan, midpoint, rk4 or a mujoco-* "
+                        "method") from None
             setup.append((fb, body, self._external(fb)))
         self._integrate_rigid = integrators.integrate_rigid
         return setup
@@ -228,20 +247,19 @@ class Simulation:
 
     def _integrals(self, fb, x, R, c) -> dict[str, np.ndarray]:
         P, L = x[:, :3], x[:, 3:]
-        nu = np.linalg.solve(fb.total, x.T).T
         forces = self._external(fb)
         out = {}
-        if fb.diagonal:
-            body = KirchhoffBody(np.diag(fb.total)[3:], np.diag(fb.total)[:3])
-            ints = body.integrals(x)
-            named = dict(zip(body.integral_names, np.moveaxis(ints, -1, 0)))
-        else:
-            named = {"p_sq": np.sum(P * P, axis=1), "p_dot_M": np.sum(P * L, axis=1),
-                     "energy": 0.5 * np.sum(nu * x, axis=1)}
+        body = self._kirchhoff(fb)
+        named = dict(zip(body.integral_names, np.moveaxis(body.integrals(x), -1, 0)))
+        p_w = np.einsum("nij,nj->ni", R, P)
         if forces:
             potential = sum(-(np.einsum("nij,j->ni", R, point) + c) @ F for F, point in forces)
-            return {"energy": named["energy"] + potential}
-        p_w = np.einsum("nij,nj->ni", R, P)
+            out["energy"] = named["energy"] + potential
+            # d(R p)/dt is the sum of the forces: the world impulse is kept when it vanishes
+            net, scale = sum(F for F, _ in forces), max(np.linalg.norm(F) for F, _ in forces)
+            if np.linalg.norm(net) <= 1e-12 * scale:
+                out["impulse_world"] = p_w
+            return out
         out.update(p_sq=named["p_sq"], p_dot_M=named["p_dot_M"], energy=named["energy"])
         if "clebsch_F4" in named:
             out["clebsch_F4"] = named["clebsch_F4"]

@@ -15,8 +15,9 @@ A spec is JSON::
      "record_every": 1}
 
 ``models``: ready model names, MJCF paths (relative ones from the spec's folder), or
-generated solid homogeneous ellipsoids (semi-axes, body density, fluid density; with
-``"clebsch": true`` the first inertia is chosen by Clebsch's condition). ``dt`` and
+generated ellipsoids (semi-axes, body density, fluid density, optional ``inertia``: solid
+homogeneous by default; with ``"clebsch": true`` the inertia given as ``null``, by default
+the first, is chosen by Clebsch's condition). ``dt`` and
 ``duration``: a number or a list. ``initial_states``: ``"model"`` (the model's own
 start), an explicit free-joint ``qvel`` (world linear, body angular), or ``count``
 velocities drawn uniformly from ``[-scale, scale]`` per component from ``seed``.
@@ -52,7 +53,7 @@ import models as model_layer
 
 SPEC_KEYS = ("name", "models", "methods", "dt", "duration", "initial_states", "record_every")
 RANDOM_KEYS = ("count", "seed", "scale")
-ELLIPSOID_KEYS = ("semi_axes", "density", "fluid_density", "clebsch")
+ELLIPSOID_KEYS = ("semi_axes", "density", "fluid_density", "clebsch", "inertia")
 #: the cell's parameters as they appear first in each row
 ROW_PARAMS = ("hash", "model", "method", "dt", "duration", "state", "qvel", "record_every")
 #: keys of a row that measure the machine, not the physics
@@ -118,8 +119,21 @@ def _model_entry(where, entry):
             _fail(f"{where}.ellipsoid.clebsch", f"{clebsch!r} is not true or false")
         if clebsch:  # only when set, so that the plain body's hash does not depend on it
             out["clebsch"] = True
+        if "inertia" in body:
+            out["inertia"] = _inertia(f"{where}.ellipsoid.inertia", body["inertia"], clebsch)
         return {"ellipsoid": out}
     _fail(where, f"{entry!r} is not a model name, a path or {{\"ellipsoid\": {{...}}}}")
+
+
+def _inertia(where: str, value, clebsch: bool) -> list:
+    """Three positive inertias; with ``"clebsch": true`` one of them ``null`` (designed)."""
+    if not isinstance(value, list) or len(value) != 3:
+        _fail(where, f"{value!r} is not three numbers")
+    nulls = sum(v is None for v in value)
+    if nulls != (1 if clebsch else 0):
+        want = "two numbers and one null (the designed one)" if clebsch else "three numbers"
+        _fail(where, f"{value!r}: give {want}")
+    return [None if v is None else _number(where, v, positive=True) for v in value]
 
 
 def random_states(count: int, seed: int, scale) -> list[list[float]]:
@@ -273,16 +287,19 @@ def load_spec(name_or_path: str | os.PathLike) -> Spec:
 
 def generated_mjcf(model: dict) -> str:
     """The MJCF of a generated ellipsoid: a solid homogeneous body of the given
-    density (with ``"clebsch": true`` its first inertia chosen instead by Clebsch's
-    condition, as for the ready ``clebsch_ellipsoid``)."""
+    density, or with the given ``"inertia"``; with ``"clebsch": true`` the inertia given
+    as ``null`` (the first one by default) is chosen by Clebsch's condition."""
     from models import ellipsoid as el
 
     b = model["ellipsoid"]
     mass = b["density"] * el.volume(b["semi_axes"])
-    inertia = el.homogeneous_inertia(b["semi_axes"], mass)
-    if b.get("clebsch"):  # the first inertia designed, the other two kept
-        inertia = el.clebsch_inertia(b["semi_axes"], b["fluid_density"], mass,
-                                     [None, inertia[1], inertia[2]])
+    inertia = b.get("inertia")
+    if inertia is None:
+        inertia = el.homogeneous_inertia(b["semi_axes"], mass)
+        if b.get("clebsch"):  # the first inertia designed, the other two homogeneous
+            inertia = [None, inertia[1], inertia[2]]
+    if b.get("clebsch"):
+        inertia = el.clebsch_inertia(b["semi_axes"], b["fluid_density"], mass, inertia)
     body = el.EllipsoidBody(name="body", semi_axes=tuple(b["semi_axes"]), mass=mass,
                             inertia=tuple(float(v) for v in inertia))
     return el.write_mjcf(f"sweep-{model_label(model)}", [body], b["fluid_density"])

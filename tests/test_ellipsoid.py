@@ -82,16 +82,16 @@ def collinear(J, m):
 def test_designed_inertia_meets_clebschs_condition():
     r, rho = (0.3, 0.2, 0.1), 1000.0
     m = 800 * E.volume(r)
-    I = E.clebsch_inertia(r, rho, m, [None, *E.homogeneous_inertia(r, m)[1:]])
+    I = E.clebsch_inertia(r, rho, m, [None, 0.2, 0.6])
     mu, lam = E.added_mass(r, rho)
     assert collinear(I + lam, m + mu)
+    assert E.hull_load(r, m, I) <= 1
     assert E.clebsch_condition(r, rho, m, I) is not None
     assert E.clebsch_condition(r, rho, m, E.homogeneous_inertia(r, m)) is None
-    for u in (1, 2):
-        given = [1.0, 1.0, 1.0]
+    for u in (1, 2):  # designing any one axis from the other two gives the same body
+        given = list(I)
         given[u] = None
-        I = E.clebsch_inertia(r, rho, m, given)
-        assert collinear(I + lam, m + mu)
+        np.testing.assert_allclose(E.clebsch_inertia(r, rho, m, given), I, rtol=1e-12)
 
 
 @pytest.mark.parametrize("given, match", [
@@ -106,6 +106,24 @@ def test_designer_refuses_unphysical_inertias(given, match):
     r = (0.3, 0.2, 0.1)
     with pytest.raises(ValueError, match=match):
         E.clebsch_inertia(r, 1000.0, 800 * E.volume(r), given)
+
+
+def test_designer_refuses_inertias_no_body_inside_the_hull_has():
+    # homogeneous second and third inertias need a first one whose second moment along
+    # the short axis exceeds what any mass inside the ellipsoid gives
+    r = (0.3, 0.2, 0.1)
+    m = 800 * E.volume(r)
+    with pytest.raises(ValueError, match="inside the ellipsoid"):
+        E.clebsch_inertia(r, 1000.0, m, [None, *E.homogeneous_inertia(r, m)[1:]])
+
+
+def test_hull_load():
+    r, m = (0.3, 0.2, 0.1), 5.0
+    # a solid homogeneous ellipsoid: S_i = m r_i^2 / 5, load 3/5
+    assert E.hull_load(r, m, E.homogeneous_inertia(r, m)) == pytest.approx(0.6, rel=1e-12)
+    # all mass at the ends of the first axis: S = (m r1^2, 0, 0), load 1
+    I = np.array([0.0, m * r[0] ** 2, m * r[0] ** 2])
+    assert E.hull_load(r, m, I + 1e-300) == pytest.approx(1.0, rel=1e-12)
 
 
 def test_designer_refuses_when_the_condition_does_not_fix_the_inertia():

@@ -138,3 +138,97 @@ def test_rigid_bad_input_names_the_argument(kwargs, name):
     args = dict(body=BODY, x0=X0, R0=R0, r0=r0, h=0.01, steps=3, method="splitting") | kwargs
     with pytest.raises(ValueError, match=f"^{name}:"):
         integrate_rigid(**args)
+
+
+# -- a coupled body: full 6x6 mass matrix (centre of mass off the reference point, turned
+# -- inertia), stepped by the numpy reference ------------------------------------------
+
+
+def coupled_matrix(m=1.5, c=(0.05, -0.03, -0.1)):
+    """BODY's diagonal plus a body of mass ``m`` with centre of mass ``c`` and a turned
+    inertia: ``m [c]x`` couples the linear and angular parts."""
+    c = np.asarray(c, float)
+    cx = np.array([[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]])
+    G = np.diag([*BODY.m, *BODY.J])
+    G[:3, 3:] -= m * cx
+    G[3:, :3] += m * cx
+    G[3:, 3:] += np.array([[0, 0.02, 0], [0.02, 0, -0.01], [0, -0.01, 0]]) - m * cx @ cx
+    return 0.5 * (G + G.T)
+
+
+G_COUPLED = coupled_matrix()
+COUPLED = KirchhoffBody.from_mass_matrix(G_COUPLED)
+FORCES_COUPLED = ((np.array([0.0, 0.0, -9.81 * 1.5]), np.array([0.05, -0.03, -0.1])),
+                  BUOYANCY)
+
+
+def full_equations_matrix(t, y, forces, G):
+    """Kirchhoff's equations with the pose for ``(p, M) = G (v, w)``, written here
+    independently of the model layer."""
+    p, M, R = y[:3], y[3:6], y[6:15].reshape(3, 3)
+    nu = np.linalg.solve(G, y[:6])
+    v, w = nu[:3], nu[3:]
+    dp, dM = np.cross(p, w), np.cross(M, w) + np.cross(p, v)
+    for F, c in forces:
+        Fb = R.T @ F
+        dp, dM = dp + Fb, dM + np.cross(c, Fb)
+    W = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    return np.concatenate([dp, dM, (R @ W).ravel(), R @ v])
+
+
+@pytest.fixture(scope="module")
+def coupled_reference():
+    sol = scipy.integrate.solve_ivp(full_equations_matrix, (0, 1.0),
+                                    np.concatenate([X0, R0.ravel(), r0]), method="DOP853",
+                                    rtol=1e-12, atol=1e-12, args=(FORCES_COUPLED, G_COUPLED))
+    return sol.y[:, -1]
+
+
+@pytest.mark.parametrize("method", ["kahan", "midpoint", "rk4"])
+def test_coupled_pose_follows_the_full_equations_to_second_order(method, coupled_reference):
+    errs = []
+    for h in (0.02, 0.01):
+        x, R, r = integrate_rigid(COUPLED, X0, R0, r0, h, round(1 / h), method, round(1 / h),
+                                  FORCES_COUPLED)
+        assert np.max(np.abs(R[-1].T @ R[-1] - np.eye(3))) < 1e-14
+        got = np.concatenate([x[-1], R[-1].ravel(), r[-1]])
+        errs.append(np.max(np.abs(got - coupled_reference)))
+    assert 1.8 < np.log2(errs[0] / errs[1]) < 2.3, errs
+    assert errs[1] < 1e-4 * np.max(np.abs(coupled_reference)), errs
+
+
+def test_coupled_midpoint_keeps_quadratic_integrals_and_the_impulse_balance():
+    """The midpoint rule keeps every quadratic integral (|p|^2, p.M, H); with the Cayley
+    update at the same mean twist, R' p' = R p exactly, so the kicks change R p by exactly
+    t times the sum of the forces."""
+    x, R, r = integrate_rigid(COUPLED, X0, R0, r0, 0.01, 500, "midpoint", 50)
+    f = COUPLED.integrals(x)
+    assert np.max(np.abs(f - f[0])) < 1e-13 * np.max(np.abs(f[0]))
+    h, every = 0.01, 50
+    x, R, r = integrate_rigid(COUPLED, X0, R0, r0, h, 500, "midpoint", every, FORCES_COUPLED)
+    P, _ = world(x, R, r)
+    t = h * every * np.arange(len(P))
+    expected = P[0] + t[:, None] * sum(F for F, _ in FORCES_COUPLED)
+    assert np.max(np.abs(P - expected)) < 1e-12 * np.max(np.abs(P))
+
+
+@pytest.mark.parametrize("method", ["splitting", "splitting4", "p2-splitting", "p2-splitting4"])
+def test_splittings_refuse_a_coupled_body(method):
+    with pytest.raises(ValueError, match=f"^method: '{method}' needs a diagonal kinetic energy"):
+        integrate_rigid(COUPLED, X0, R0, r0, 0.01, 3, method)
+    with pytest.raises(ValueError, match=f"^method: '{method}' needs a diagonal kinetic energy"):
+        integrators.integrate(COUPLED, X0, 0.01, 3, method)
+    with pytest.raises(ValueError, match="^backend: the native loops need a diagonal"):
+        integrate_rigid(COUPLED, X0, R0, r0, 0.01, 3, "midpoint", backend="native")
+
+
+def test_integrate_coupled_body_orders_against_the_taylor_reference():
+    ref = integrators.integrate(COUPLED, X0, 0.5, 2, "mpmath")
+    dop = integrators.integrate(COUPLED, X0, 0.5, 2, "dop853")
+    assert np.max(np.abs(dop - ref)) < 1e-11
+    for method, hs, order in (("kahan", (0.02, 0.01), 2), ("midpoint", (0.02, 0.01), 2),
+                              ("rk4", (0.1, 0.05), 4)):
+        errs = [np.max(np.abs(integrators.integrate(COUPLED, X0, h, round(1 / h), method,
+                                                    round(1 / h))[-1] - ref[-1]))
+                for h in hs]
+        assert order - 0.2 < np.log2(errs[0] / errs[1]) < order + 0.2, (method, errs)

@@ -151,3 +151,85 @@ def test_euler_top():
     assert contract(P2, f1, 3) == list(top.exact_X)
     assert contract(P1, f2, 3) == [-x for x in top.exact_X]
     np.testing.assert_allclose(top.bivector(1, np.array([1.0, 2.0, 3.0]))[0, 1], 4 * 3)
+
+
+# -- the general body: a full 6x6 mass matrix --------------------------------------------
+
+from models import kirchhoff as kb  # noqa: E402
+
+
+def coupled_mass_matrix(m=1.5, com=(0.05, -0.03, -0.1), added=(2.0, 3.0, 4.5),
+                        inertia=((0.5, 0.02, 0.0), (0.02, 0.8, -0.01), (0.0, -0.01, 1.3))):
+    """Body mass ``m`` with its centre of mass at ``com`` and a non-diagonal inertia about
+    it, plus a diagonal added mass: ``[[m I + mu, -m [c]x], [m [c]x, I_c - m [c]x^2]]``."""
+    c = np.asarray(com, float)
+    cx = np.array([[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]])
+    G = np.block([[m * np.eye(3), -m * cx], [m * cx, np.asarray(inertia) - m * cx @ cx]])
+    return G + np.diag([*added, 0.0, 0.0, 0.0])
+
+
+def test_general_field_reduces_to_the_diagonal_one_symbolically():
+    # K_ij -> 0 off the diagonal, K_ii -> B_i (p) and A_i (M): an identity in A, B
+    gens = dict(zip(kb.RING.names(), kb.RING.gens()))
+    diag = {"K11": "B1", "K22": "B2", "K33": "B3", "K44": "A1", "K55": "A2", "K66": "A3"}
+    zero = gens["A1"] - gens["A1"]
+    images = [gens[n] for n in poly.STATE] + [gens[diag[k]] if k in diag else zero
+                                              for k in kb.GENERAL_COEFFS]
+    reduced = [f.compose(*images, ctx=kb.RING) for f in kb.SYMBOLIC_GENERAL_FIELD]
+    assert reduced == list(kb.SYMBOLIC_FIELD)
+    ints = [f.compose(*images, ctx=kb.RING) for f in kb.SYMBOLIC_GENERAL_INTEGRALS]
+    assert ints == list(kb.SYMBOLIC_INTEGRALS)
+
+
+def test_general_integrals_are_exact_for_every_mass_matrix():
+    # identically in the 21 entries of K
+    for f in kb.SYMBOLIC_GENERAL_INTEGRALS:
+        assert lie(kb.SYMBOLIC_GENERAL_FIELD, f).is_zero()
+    body = KirchhoffBody.from_mass_matrix(coupled_mass_matrix())
+    assert body.coupled and body.integral_names == ("p_sq", "p_dot_M", "energy")
+    for f in body.exact_integrals:
+        assert lie(body.exact_field, f).is_zero()
+
+
+def test_coupled_body_numbers_against_kirchhoff_written_out():
+    G = coupled_mass_matrix()
+    body = KirchhoffBody.from_mass_matrix(G)
+    x = np.random.default_rng(2).normal(size=(7, 6))
+    nu = np.linalg.solve(G, x.T).T            # (v, w) = G^-1 (p, M)
+    p, M, v, w = x[:, :3], x[:, 3:], nu[:, :3], nu[:, 3:]
+    want = np.concatenate([np.cross(p, w), np.cross(M, w) + np.cross(p, v)], axis=1)
+    np.testing.assert_allclose(body.X(x), want, rtol=1e-13, atol=1e-14)
+    np.testing.assert_allclose(body.velocity(x), nu, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(body.integrals(x)[:, 2], 0.5 * np.sum(x * nu, axis=1),
+                               rtol=1e-13)
+    np.testing.assert_array_equal(body.mass_matrix, 0.5 * (G + G.T))  # symmetrised
+    # DX is the Jacobian of X: central differences
+    e, d = 1e-6, np.eye(6)
+    fd = np.stack([(body.X(x[0] + e * d[k]) - body.X(x[0] - e * d[k])) / (2 * e)
+                   for k in range(6)], axis=1)
+    np.testing.assert_allclose(body.DX(x[0]), fd, rtol=1e-8, atol=1e-9)
+
+
+def test_diagonal_mass_matrix_is_the_diagonal_body():
+    body = KirchhoffBody.from_mass_matrix(np.diag([2.0, 3.0, 5.0, 0.7, 1.1, 1.9]))
+    assert not body.coupled and body.J.tolist() == [0.7, 1.1, 1.9]
+    assert body.exact_field == KirchhoffBody((0.7, 1.1, 1.9), (2.0, 3.0, 5.0)).exact_field
+    np.testing.assert_array_equal(body.mass_matrix, np.diag([2.0, 3.0, 5.0, 0.7, 1.1, 1.9]))
+
+
+def test_coupled_body_has_no_diagonal_coefficients_and_bad_matrices_are_refused():
+    body = KirchhoffBody.from_mass_matrix(coupled_mass_matrix())
+    with pytest.raises(ValueError, match="^body: the mass matrix is not diagonal"):
+        _ = body.kirchhoff_coefficients
+    with pytest.raises(ValueError, match="^body: .*no Clebsch normal form"):
+        body.normal_form()
+    G = coupled_mass_matrix()
+    asym = G.copy()
+    asym[0, 4] += 1e-3
+    indefinite = G.copy()
+    indefinite[5, 5] = -1.0
+    for bad, what in ((np.eye(5), "6x6"), (asym, "not symmetric"),
+                      (indefinite, "not positive definite"), ("x", "not an array"),
+                      (np.full((6, 6), np.nan), "finite")):
+        with pytest.raises(ValueError, match=f"^mass_matrix: .*{what}"):
+            KirchhoffBody.from_mass_matrix(bad)

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from plugin import models as pm
 from plugin.cli import main
 from plugin.simulation import Simulation
 
@@ -62,8 +63,10 @@ def test_drive_mode_writes_the_state_back_to_mujoco():
 
 def test_heavy_ellipsoid_keeps_energy_with_potential():
     r = Simulation("heavy_ellipsoid", "mujoco-rk4", 0.001).run(5.0, record_every=10)
-    assert list(r.integrals) == ["energy"]
+    # neutrally buoyant: the forces sum to zero and the world impulse is kept too
+    assert list(r.integrals) == ["energy", "impulse_world"]
     assert r.summary()["energy"]["max_rel_drift"] < 1e-9
+    assert r.summary()["impulse_world"]["max_rel_drift"] < 1e-9
     euler = Simulation("heavy_ellipsoid", "mujoco-euler", 0.001).run(5.0, record_every=10)
     assert euler.summary()["energy"]["max_rel_drift"] > 1e3 * r.summary()["energy"][
         "max_rel_drift"]
@@ -72,6 +75,79 @@ def test_heavy_ellipsoid_keeps_energy_with_potential():
 def test_drive_mode_refuses_a_body_with_an_offset_centre_of_mass():
     with pytest.raises(ValueError, match="body 'ellipsoid'.*centre of mass"):
         Simulation("heavy_ellipsoid", "splitting")
+
+
+@pytest.mark.parametrize("method", ["splitting", "splitting4", "p2-splitting", "p2-splitting4"])
+def test_splittings_refuse_the_heavy_ellipsoid_in_one_line(method):
+    with pytest.raises(ValueError) as err:
+        Simulation("heavy_ellipsoid", method)
+    msg = str(err.value)
+    assert msg.startswith(f"--method: {method} needs a diagonal mass matrix") and "\n" not in msg
+    assert "body 'ellipsoid' has its centre of mass 0.02 m from the ellipsoid's centre" in msg
+
+
+def quaternion_error(a, b):
+    sign = np.sign(np.sum(a * b, axis=1))[:, None]
+    return np.max(np.abs(a - sign * b))
+
+
+@pytest.fixture(scope="module")
+def heavy_rk4_1s():
+    """Force mode, MuJoCo's RK4 at 1 ms, recorded every 4 ms; halving its step moves it
+    by less than 1e-10, far below the drive-mode errors compared with it."""
+    ref = Simulation("heavy_ellipsoid", "mujoco-rk4", 0.001).run(1.0, record_every=4)
+    half = Simulation("heavy_ellipsoid", "mujoco-rk4", 0.0005).run(1.0, record_every=8)
+    a, b = ref.bodies["ellipsoid"], half.bodies["ellipsoid"]
+    assert np.max(np.abs(a.position - b.position)) < 1e-10
+    assert quaternion_error(a.quaternion, b.quaternion) < 1e-10
+    return a
+
+
+@pytest.mark.parametrize("method", ["midpoint", "rk4", "kahan"])
+def test_drive_mode_heavy_ellipsoid_energy_and_path_to_second_order(method, heavy_rk4_1s):
+    """The coupled body (centre of mass 2 cm below the centre) under gravity and buoyancy,
+    1 s: the drive mode (free step, Cayley pose, half kicks: second order overall, also for
+    rk4) keeps the total energy and follows force-mode RK4 with errors that shrink 4x when
+    dt halves. Measured at dt = 2 ms: energy 1.7e-6 (kahan 1.5e-6), position 8e-8 m,
+    quaternion 1.6e-6; the bounds below are these times 1.5."""
+    energy, position, quaternion = [], [], []
+    for dt in (0.004, 0.002):
+        r = Simulation("heavy_ellipsoid", method, dt).run(1.0, record_every=round(0.004 / dt))
+        s = r.summary()
+        assert list(s) == ["energy", "impulse_world"]
+        energy.append(s["energy"]["max_rel_drift"])
+        a = r.bodies["ellipsoid"]
+        assert a.position.shape == heavy_rk4_1s.position.shape
+        position.append(np.max(np.abs(a.position - heavy_rk4_1s.position)))
+        quaternion.append(quaternion_error(a.quaternion, heavy_rk4_1s.quaternion))
+    for errs in (energy, position, quaternion):
+        assert 1.8 < np.log2(errs[0] / errs[1]) < 2.2, (energy, position, quaternion)
+    assert energy[1] < 2.6e-6 and position[1] < 1.3e-7 and quaternion[1] < 2.4e-6
+    if method == "midpoint":  # midpoint and Cayley at the same twist: R' p' = R p exactly
+        assert s["impulse_world"]["max_rel_drift"] < 1e-13
+
+
+def test_drive_mode_turned_body_keeps_the_quadratic_integrals(tmp_path):
+    """Principal axes turned 30 degrees from the ellipsoid's and the centre of mass 1 cm
+    off, no gravity: the midpoint rule keeps |p|^2, p.M and H to round-off, and the path
+    follows force-mode RK4 to second order."""
+    text = (pm.resolve("kirchhoff_ellipsoid").read_text()
+            .replace('<geom type="ellipsoid"',
+                     '<geom type="ellipsoid" quat="0.9659258262890683 0 0.25881904510252074 0"')
+            .replace('<inertial pos="0.0 0.0 0.0"', '<inertial pos="0.0 0.01 0.0"'))
+    model = tmp_path / "turned.xml"
+    model.write_text(text)
+    with pytest.raises(ValueError, match="body 'ellipsoid' has its centre of mass 0.01 m"):
+        Simulation(model, "splitting")
+    ref = Simulation(model, "mujoco-rk4", 0.001).run(0.5, record_every=4).bodies["ellipsoid"]
+    errs = []
+    for dt in (0.004, 0.002):
+        r = Simulation(model, "midpoint", dt).run(0.5, record_every=round(0.004 / dt))
+        s = r.summary()
+        for name in ("p_sq", "p_dot_M", "energy", "impulse_world"):
+            assert s[name]["max_rel_drift"] < 1e-13, (name, s[name])
+        errs.append(quaternion_error(r.bodies["ellipsoid"].quaternion, ref.quaternion))
+    assert 1.8 < np.log2(errs[0] / errs[1]) < 2.2 and errs[1] < 2e-6, errs
 
 
 def test_result_json_and_interrupt():

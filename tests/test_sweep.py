@@ -327,7 +327,7 @@ def _saddle_step():
     # the body of models/clebsch_ellipsoid.xml (centre of mass at the centre, axes aligned,
     # start orientation the identity, so p = m v and M = J w)
     J, m = totals([0.3, 0.2, 0.1], 1000.0, 20.106192982974676,
-                  [0.7392094598315911, 0.4021238596594936, 0.5227610175573416])
+                  [0.4268707170316287, 0.2, 0.6])
     body = KirchhoffBody(J, m)
     q = np.array([0.5, 0.1, 0.1, 0.2, 1.0, 0.3])
     x = np.concatenate([m * q[:3], J * q[3:]])
@@ -365,11 +365,11 @@ def test_failing_cells_are_recorded_and_the_others_complete(tmp_path, capsys):
 
 def test_generated_clebsch_ellipsoid_is_the_ready_model():
     # models/clebsch_ellipsoid.xml: semi-axes 0.3/0.2/0.1 m, 20.106 kg (800 kg/m^3) in
-    # water, first inertia from Clebsch's condition, the other two of the solid body
+    # water, first inertia from Clebsch's condition, the other two 0.2 and 0.6
     spec = sweep.parse_spec(base_spec(
         models=["clebsch_ellipsoid", {"ellipsoid": {
             "semi_axes": [0.3, 0.2, 0.1], "density": 800, "fluid_density": 1000,
-            "clebsch": True}}, {"ellipsoid": {
+            "clebsch": True, "inertia": [None, 0.2, 0.6]}}, {"ellipsoid": {
                 "semi_axes": [0.3, 0.2, 0.1], "density": 800, "fluid_density": 1000}}],
         methods=["splitting4"], duration=1, initial_states=[[0.3, -0.2, 0.1, 1, 0.5, -0.8]]))
     ready, designed, solid = sweep.run_cells(spec.cells())

@@ -179,21 +179,25 @@ struct Pieces {
 // the series (truncation after q^7 below 1e-19 for |q| <= 1/16; Estrin's scheme for a
 // short dependency chain).
 inline void exp2(double q, double& D, double& S) {
-  if (std::fabs(q) <= 0.0625) {
+  if (std::fabs(q) <= 0x1p-12) {  // the short series (next terms below 1e-20 relative)
+    const double q2 = q * q;
+    D = q * (((1.0 / 2) + q * (1.0 / 24)) + q2 * ((1.0 / 720) + q * (1.0 / 40320)));
+    S = (1.0 + q * (1.0 / 6)) + q2 * ((1.0 / 120) + q * (1.0 / 5040));
+  } else if (std::fabs(q) <= 0.0625) {
     const double q2 = q * q, q4 = q2 * q2;
     D = q * (((1.0 / 2) + q * (1.0 / 24)) + q2 * ((1.0 / 720) + q * (1.0 / 40320)) +
              q4 * (((1.0 / 3628800) + q * (1.0 / 479001600)) + q2 * (1.0 / 87178291200.0)));
     S = (1.0 + q * (1.0 / 6)) + q2 * ((1.0 / 120) + q * (1.0 / 5040)) +
         q4 * (((1.0 / 362880) + q * (1.0 / 39916800)) +
               q2 * ((1.0 / 6227020800.0) + q * (1.0 / 1307674368000.0)));
-  } else if (q < 0.0) {
-    const double r = std::sqrt(-q), sh = std::sin(0.5 * r);
+  } else if (q < 0.0) {  // half-angle forms: one sine and cosine of r/2
+    const double r = std::sqrt(-q), sh = std::sin(0.5 * r), ch = std::cos(0.5 * r);
     D = -2.0 * sh * sh;
-    S = std::sin(r) / r;
+    S = 2.0 * sh * ch / r;
   } else {
     const double r = std::sqrt(q), sh = std::sinh(0.5 * r);
     D = 2.0 * sh * sh;
-    S = std::sinh(r) / r;
+    S = 2.0 * sh * std::sqrt(1.0 + sh * sh) / r;
   }
 }
 
@@ -306,19 +310,106 @@ Failure run_batch(const double* x0, double* out, long batch, long steps, long ev
   return {};
 }
 
-// the flow of piece k for time t on nl trajectories at once
-inline void piece_flow_lanes(const Pieces& P, int k, double t, Lanes& x, int nl) {
+// One sub-flow of a sequence compiled for a fixed h: the coefficients of each block
+// scaled by the sub-step, x_i' = cu x_k x_j, x_j' = cv x_k x_i over the sub-step.
+//  * SHEARS: a run of drifts (every block nilpotent, cu cv = 0) whose terms read no
+//    variable the run writes, so they commute and need no exponential: the terms
+//    x_dst += c x_a x_b, in the order the separate sub-flows would add them;
+//  * ROTATION: two blocks with the same cu cv: one exponential serves both;
+//  * GENERAL: an exponential per block.
+struct Term {
+  int dst, a, b;
+  double c;
+};
+
+struct SubFlow {
+  enum Kind { SHEARS, ROTATION, GENERAL };
+  int k = 0, nb = 0, kind = SHEARS;
+  int i[2] = {0, 0}, j[2] = {0, 0};
+  double cu[2] = {0.0, 0.0}, cv[2] = {0.0, 0.0};
+  std::vector<Term> terms;
+};
+
+SubFlow compile_flow(const Pieces& P, int k, double t) {
   const std::vector<Block>& bl = P.blocks[k];
-  double D[kLanes], S[kLanes], qp[kLanes];
-  for (size_t n = 0; n < bl.size(); ++n) {
-    const Block& b = bl[n];
+  if (bl.size() > 2) throw std::invalid_argument("blocks: at most two blocks per piece");
+  SubFlow f;
+  f.k = k;
+  f.nb = int(bl.size());
+  bool shear = true;
+  for (int n = 0; n < f.nb; ++n) {
+    f.i[n] = bl[n].i;
+    f.j[n] = bl[n].j;
+    f.cu[n] = bl[n].u * t;
+    f.cv[n] = bl[n].v * t;
+    shear = shear && (bl[n].u == 0.0 || bl[n].v == 0.0);
+    // a shear's terms, in the order the block update applies them
+    if (bl[n].u != 0.0) f.terms.push_back({bl[n].i, k, bl[n].j, f.cu[n]});
+    if (bl[n].v != 0.0) f.terms.push_back({bl[n].j, k, bl[n].i, f.cv[n]});
+  }
+  if (!shear) {
+    f.kind = (f.nb == 2 && P.shared_q[k]) ? SubFlow::ROTATION : SubFlow::GENERAL;
+    f.terms.clear();
+  }
+  return f;
+}
+
+// The sub-flows of a stretch of the sequence, neighbouring shears fused where they
+// commute (no term reads what another writes).
+std::vector<SubFlow> compile_stretch(const Pieces& P, size_t lo, size_t hi, double h) {
+  std::vector<SubFlow> out;
+  for (size_t m = lo; m < hi; ++m) {
+    SubFlow f = compile_flow(P, P.seq_k[m], P.seq_w[m] * h);
+    if (f.kind == SubFlow::SHEARS && !out.empty() && out.back().kind == SubFlow::SHEARS) {
+      std::vector<Term> all = out.back().terms;
+      all.insert(all.end(), f.terms.begin(), f.terms.end());
+      bool commute = true;
+      for (const Term& w : all)
+        for (const Term& r : all) commute = commute && w.dst != r.a && w.dst != r.b;
+      if (commute) {
+        out.back().terms = all;
+        continue;
+      }
+    }
+    out.push_back(f);
+  }
+  return out;
+}
+
+// the sub-flow on nl trajectories at once
+inline void sub_flow_lanes(const SubFlow& f, Lanes& x, int nl) {
+  if (f.kind == SubFlow::SHEARS) {
     for (int l = 0; l < nl; ++l) {
-      const double s = t * x[l][k], U = b.u * s, V = b.v * s, q = U * V;
-      if (!(n > 0 && P.shared_q[k] && q == qp[l])) exp2(q, D[l], S[l]);
-      qp[l] = q;
-      const double xi = x[l][b.i], xj = x[l][b.j], US = U * S[l], VS = V * S[l];
-      x[l][b.i] = xi + (D[l] * xi + US * xj);
-      x[l][b.j] = xj + (VS * xi + D[l] * xj);
+      double y[6];  // every term reads the state before the run: all read first
+      std::copy(x[l], x[l] + 6, y);
+      for (const Term& e : f.terms) x[l][e.dst] += (e.c * y[e.a]) * y[e.b];
+    }
+    return;
+  }
+  if (f.kind == SubFlow::ROTATION) {
+    const int i0 = f.i[0], j0 = f.j[0], i1 = f.i[1], j1 = f.j[1];
+    for (int l = 0; l < nl; ++l) {
+      const double xk = x[l][f.k], U0 = f.cu[0] * xk, V0 = f.cv[0] * xk;
+      const double U1 = f.cu[1] * xk, V1 = f.cv[1] * xk;
+      double D, S;
+      exp2(U0 * V0, D, S);
+      const double a = x[l][i0], b = x[l][j0], c = x[l][i1], d = x[l][j1];
+      x[l][i0] = a + (D * a + S * (U0 * b));
+      x[l][j0] = b + (S * (V0 * a) + D * b);
+      x[l][i1] = c + (D * c + S * (U1 * d));
+      x[l][j1] = d + (S * (V1 * c) + D * d);
+    }
+    return;
+  }
+  for (int n = 0; n < f.nb; ++n) {
+    const int i = f.i[n], j = f.j[n];
+    for (int l = 0; l < nl; ++l) {
+      const double xk = x[l][f.k], U = f.cu[n] * xk, V = f.cv[n] * xk;
+      double D, S;
+      exp2(U * V, D, S);
+      const double xi = x[l][i], xj = x[l][j];
+      x[l][i] = xi + (D * xi + S * (U * xj));
+      x[l][j] = xj + (S * (V * xi) + D * xj);
     }
   }
 }
@@ -377,18 +468,23 @@ Array pieces_run(const Array& x0, const Array& blocks, const py::array_t<int>& s
   // in between, the two sub-flows of that piece are merged into one
   const size_t n = P.seq_k.size();
   const bool merge = n >= 2 && P.seq_k[0] == P.seq_k[n - 1];
+  // the step after its first sub-flow (and without the merged last)
+  const std::vector<SubFlow> body = compile_stretch(P, 1, merge ? n - 1 : n, h);
+  SubFlow first, first_open, last;
+  if (n) {
+    first = compile_flow(P, P.seq_k[0], P.seq_w[0] * h);
+    first_open = compile_flow(P, P.seq_k[0], (merge ? P.seq_w[0] + P.seq_w[n - 1] : P.seq_w[0]) * h);
+    last = compile_flow(P, P.seq_k[n - 1], P.seq_w[n - 1] * h);
+  }
   {
     py::gil_scoped_release release;
-    const int k0 = n ? P.seq_k[0] : 0;
-    const double w0 = n ? P.seq_w[0] : 0.0, wl = n ? P.seq_w[n - 1] : 0.0;
     run_batch(in, o, batch, steps, every, threads, [&](Lanes& x, int nl, bool open) {
       if (n == 0) return 0;  // no active piece: the identity
-      const size_t last = merge ? n - 1 : n;
-      piece_flow_lanes(P, k0, (merge && open ? w0 + wl : w0) * h, x, nl);
-      for (size_t m = 1; m < last; ++m) piece_flow_lanes(P, P.seq_k[m], P.seq_w[m] * h, x, nl);
+      sub_flow_lanes(open ? first_open : first, x, nl);
+      for (const SubFlow& f : body) sub_flow_lanes(f, x, nl);
       return 0;
     }, [&](Lanes& x, int nl) {
-      if (merge) piece_flow_lanes(P, k0, wl * h, x, nl);
+      if (merge) sub_flow_lanes(last, x, nl);
     });
   }
   return out;
