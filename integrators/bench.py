@@ -1,10 +1,13 @@
-"""``clebsch bench --only steppers``: stepper speed and a work-precision table.
+"""``clebsch bench --only steppers``: stepper speed and work-precision tables.
 
 Speed: steps per second of each method for one trajectory and trajectory-steps per
 second for a batch (native loops on both cores; DOP853 and mpmath run in Python and
 count output intervals of size ``h``, on smaller batches). Work-precision: the Clebsch
 system over ``T`` at several ``h``: wall time, the final error against the mpmath
-reference (of ``Y`` for the Y flows), the largest relative drift of f1..f4.
+reference (of ``Y`` for the Y flows), the largest relative drift of f1..f4. Long spans:
+the same drifts (no reference needed) over ``T`` up to 10^6, where the error growth of
+the methods that do not keep the energy shows. The order-4 compositions: energy and
+trajectory error at equal cost on the Clebsch system and on a physical ellipsoid.
 """
 
 from __future__ import annotations
@@ -13,13 +16,17 @@ import time
 
 import numpy as np
 
-from integrators import METHODS, SPECS, integrate, reference, structure
+import integrators
+from integrators import METHODS, SPECS, MethodSpec, integrate, reference, structure, tables
+from models import ellipsoid
 from models.clebsch import ClebschSystem
 
 X0 = np.array([0.3, -0.5, 0.8, 0.7, 0.2, -0.4])
 H = 0.01
 #: batch sizes of the methods that run in Python
 PY_BATCH = {"dop853": 100, "mpmath": 2}
+#: the methods with a structure to keep (the others are the methods to beat)
+STRUCTURE_PRESERVING = tuple(m for m in METHODS if m not in ("rk4", "dop853", "mpmath"))
 
 
 def _best_time(fn, repeats: int) -> float:
@@ -37,7 +44,7 @@ def _speed(system, method: str, quick: bool) -> dict:
     elif method == "dop853":
         steps, bsteps = (2000, 200) if quick else (20000, 1000)
     else:
-        steps, bsteps = (200000, 50) if quick else (2000000, 1000)
+        steps, bsteps = (200000, 50) if quick else (1000000, 200)
     batch = PY_BATCH.get(method, 1000 if quick else 10000)
     rng = np.random.default_rng(0)
     xb = X0 + 0.05 * rng.normal(size=(batch, 6))
@@ -60,6 +67,17 @@ def _drift(f: np.ndarray) -> dict:
     return {name: float(v) for name, v in zip(("f1", "f2", "f3", "f4"), d)}
 
 
+def _timed_run(system, method, h, T, records, repeats):
+    steps = round(T / h)
+    every = max(1, steps // records)
+    out = {}
+
+    def run():
+        out["x"] = integrate(system, X0, h, steps, method, record_every=every)
+
+    return _best_time(run, repeats), out["x"]
+
+
 def _work_precision(system, quick: bool) -> tuple[list, dict]:
     T = 10.0 if quick else 100.0
     hs = (0.1, 0.05) if quick else (0.2, 0.1, 0.05, 0.02, 0.01)
@@ -68,65 +86,117 @@ def _work_precision(system, quick: bool) -> tuple[list, dict]:
     for method in METHODS:
         if method == "mpmath":  # the reference itself
             continue
-        spec = SPECS[method]
         for h in (hs[0],) if method == "dop853" else hs:
-            steps = round(T / h)
-            every = max(1, steps // 1000)
-            out = {}
-
-            def run(h=h, steps=steps, every=every, method=method, out=out):
-                out["x"] = integrate(system, X0, h, steps, method, record_every=every)
-
-            wall = _best_time(run, 1 if method == "dop853" else 3)
-            x = out["x"]
+            wall, x = _timed_run(system, method, h, T, 1000, 1 if method == "dop853" else 3)
             rows.append({"method": method, "h": h, "wall_s": wall,
-                         "traj_err": float(np.max(np.abs(x[-1] - exact[spec.field]))),
+                         "traj_err": float(np.max(np.abs(x[-1] - exact[SPECS[method].field]))),
                          "drift": _drift(system.integrals(x))})
-    return rows, _targets(rows)
+    return rows, {"T": T, **_targets(rows)}
 
 
-def _at_equal_time(rows, method, other, key="f3"):
-    """The largest ratio drift(method)/drift(other) at equal wall time, ``other``
-    interpolated log-log between its measured points (inside its range only)."""
-    a = sorted((r["wall_s"], r["drift"][key]) for r in rows if r["method"] == method)
+def _at_equal_time(rows, method="splitting4", other="rk4", key="f3"):
+    """For each point of ``method``: the ratio of its drift to ``other``'s at the same
+    wall time, ``other``'s curve interpolated log-log between its measured points
+    (points outside its range of wall times are left out). Returns the largest ratio
+    (None without overlap) and the matched points."""
+    a = sorted((r["wall_s"], r["drift"][key], r["h"]) for r in rows if r["method"] == method)
     b = sorted((r["wall_s"], r["drift"][key]) for r in rows if r["method"] == other)
     bt, be = np.log([t for t, _ in b]), np.log([max(e, 1e-300) for _, e in b])
-    ratios = [e / np.exp(np.interp(np.log(t), bt, be))
-              for t, e in a if bt[0] <= np.log(t) <= bt[-1]]
-    return max(ratios) if ratios else None
+    matched = []
+    for t, e, h in a:
+        if bt[0] <= np.log(t) <= bt[-1]:
+            e_other = float(np.exp(np.interp(np.log(t), bt, be)))
+            matched.append({"h": h, "wall_s": t, key: e, f"{other}_{key}": e_other,
+                            "ratio": e / e_other})
+    return (max(m["ratio"] for m in matched) if matched else None), matched
+
+
+def _pareto(rows) -> list:
+    """The points no other point beats in both wall time and worst drift of f1..f4."""
+    pts = [(r["wall_s"], max(r["drift"].values()), r["method"], r["h"]) for r in rows]
+    return [{"method": m, "h": h} for t, e, m, h in pts
+            if not any(t2 <= t and e2 < e or t2 < t and e2 <= e for t2, e2, *_ in pts)]
 
 
 def _targets(rows) -> dict:
-    # Pareto front of (wall time, worst drift of f1..f4)
-    pts = [(r["wall_s"], max(r["drift"].values()), r["method"], r["h"]) for r in rows]
-    front = [(m, h) for t, e, m, h in pts
-             if not any(t2 <= t and e2 < e or t2 < t and e2 <= e for t2, e2, *_ in pts)]
-    return {"splitting4_over_rk4_energy_at_equal_time": _at_equal_time(rows, "splitting4", "rk4"),
-            "pareto_front": [{"method": m, "h": h} for m, h in front]}
+    ratio, matched = _at_equal_time(rows)
+    return {"splitting4_over_rk4_energy_at_equal_time": ratio, "matched": matched,
+            "pareto_front": _pareto(rows)}
 
 
-LONG_METHODS = {"splitting4": (0.2, 0.1, 0.05), "rk4": (0.1, 0.05, 0.02, 0.01),
-                "p2-splitting4": (0.2, 0.1), "p2-splitting": (0.2,), "midpoint": (0.2,)}
+#: long spans: the methods and steps measured (each run once; the drifts need no
+#: reference). rk4's steps bracket splitting4's wall times.
+LONG_SPANS = {
+    1e4: {"splitting4": (0.4, 0.2, 0.1), "rk4": (0.2, 0.1, 0.05, 0.02, 0.01),
+          "splitting": (0.02,), "p2-splitting4": (0.2,), "p2-splitting": (0.1,),
+          "midpoint": (0.2,), "kahan": (0.05,)},
+    1e6: {"splitting4": (0.4, 0.2), "rk4": (0.1, 0.05, 0.02), "midpoint": (0.2,),
+          "p2-splitting": (0.2,)},
+}
+LONG_SPANS_QUICK = {1e3: {"splitting4": (0.4, 0.2), "rk4": (0.1, 0.05, 0.02),
+                          "midpoint": (0.2,)}}
 
 
-def _long_span(system, quick: bool) -> dict:
-    """Energy (f3) drift against wall time over a long span (no reference needed)."""
-    T = 1000.0 if quick else 10000.0
+def _long_spans(system, quick: bool) -> list:
+    out = []
+    for T, methods in (LONG_SPANS_QUICK if quick else LONG_SPANS).items():
+        rows = []
+        for method, hs in methods.items():
+            for h in hs:
+                wall, x = _timed_run(system, method, h, T, 2000, 1)
+                rows.append({"method": method, "h": h, "wall_s": wall,
+                             "drift": _drift(system.integrals(x))})
+        out.append({"T": T, "rows": rows, **_targets(rows)})
+    return out
+
+
+#: the order-4 compositions compared (``tables.COMPOSITIONS``)
+ORDER4_SETS = ("yoshida4", "suzuki4", "mclachlan4", "pefrl4", "blanes-moan4")
+
+
+def _ellipsoid_body():
+    """A solid ellipsoid (semi-axes 0.3, 0.2, 0.1 m, density 800) in water; state from
+    ``v = (0.3, -0.5, 0.8)`` m/s, ``w = (0.7, 0.2, -0.4)`` rad/s."""
+    axes = (0.3, 0.2, 0.1)
+    mass = 800.0 * ellipsoid.volume(axes)
+    body = ellipsoid.kirchhoff_body(axes, 1000.0, mass, ellipsoid.homogeneous_inertia(axes,
+                                                                                       mass))
+    return body, np.concatenate([body.m * X0[:3], body.J * X0[3:]])
+
+
+def _order4(quick: bool) -> list:
+    """Each order-4 composition of the Lie-Poisson splitting at equal cost: ``h``
+    proportional to its number of stages (12 for Blanes and Moan's at ``h0``), over
+    ``T``; energy drift and final error against DOP853. The ellipsoid's Munk moment
+    turns it about ten times faster than the Clebsch system turns: ``h0`` ten times
+    smaller (both in the range where the errors fall as ``h^4``)."""
+    scale = 0.25 if quick else 1.0
+    cases = [("clebsch", ClebschSystem(), X0, 20.0 * scale, 0.1),
+             ("ellipsoid", *_ellipsoid_body(), 5.0 * scale, 0.01)]
     rows = []
-    for method, hs in LONG_METHODS.items():
-        for h in hs:
-            steps = round(T / h)
+    for name, system, x0, T, h0 in cases:
+        want = reference.dop853(system.X, x0[None], np.array([0.0, T]))[-1, 0]
+        for comp in ORDER4_SETS:
+            stages = len(tables.COMPOSITIONS[comp])
+            steps = round(T / (h0 * stages / 12))
+            h = T / steps
+            pieces, seq = integrators._splitting(system, MethodSpec("splitting", composition=comp,
+                                                        order=4))
+            blocks, ks, ws = integrators._native_sequence(pieces, seq)
             out = {}
 
-            def run(h=h, steps=steps, method=method, out=out):
-                out["x"] = integrate(system, X0, h, steps, method,
-                                     record_every=max(1, steps // 2000))
+            def run(x0=x0, h=h, steps=steps, blocks=blocks, ks=ks, ws=ws, out=out):
+                out["x"] = integrators._native.pieces_run(x0[None], blocks, ks, ws, h, steps,
+                                              max(1, steps // 1000), 1)[:, 0]
 
-            wall = _best_time(run, 1)
-            rows.append({"method": method, "h": h, "wall_s": wall,
-                         "drift": _drift(system.integrals(out["x"]))})
-    return {"T": T, "rows": rows,
-            "splitting4_over_rk4_energy_at_equal_time": _at_equal_time(rows, "splitting4", "rk4")}
+            wall = _best_time(run, 3)
+            E = system.integrals(out["x"])[:, 2]
+            rows.append({"system": name, "composition": comp, "stages": stages, "h": h,
+                         "wall_s": wall,
+                         "energy_err": float(np.max(np.abs(E - E[0])) / abs(E[0])),
+                         "traj_err": float(np.max(np.abs(out["x"][-1] - want))
+                                           / np.max(np.abs(want)))})
+    return rows
 
 
 def run(args) -> dict:
@@ -134,8 +204,29 @@ def run(args) -> dict:
     system = ClebschSystem()
     steppers = {m: _speed(system, m, quick) for m in METHODS}
     wp, targets = _work_precision(system, quick)
-    targets["long_span"] = _long_span(system, quick)
+    targets["long_spans"] = _long_spans(system, quick)
+    if integrators._native is not None:
+        targets["order4_compositions"] = _order4(quick)
     return {"steppers": steppers, "work_precision": wp, "steppers_targets": targets}
+
+
+def _front(t) -> str:
+    front = t.get("pareto_front", [])
+    names = ", ".join(f"{p['method']}@{p['h']:g}" for p in front)
+    kept = sorted({p["method"] for p in front if p["method"] in STRUCTURE_PRESERVING})
+    return (f"  Pareto front (wall time vs worst drift of f1..f4): {names}\n"
+            f"    structure-preserving methods on it: {', '.join(kept) or 'none'}")
+
+
+def _ratio(t) -> list[str]:
+    ratio = t.get("splitting4_over_rk4_energy_at_equal_time")
+    lines = ["  splitting4 / rk4 energy (f3) drift at equal wall time (rk4 interpolated "
+             "log-log; worst point): "
+             + ("n/a (no overlap of wall times)" if ratio is None else f"{ratio:.3g}")]
+    for m in t.get("matched", []):
+        lines.append(f"    splitting4@{m['h']:g}: {m['wall_s']:.3g} s, f3 {m['f3']:.2e} vs "
+                     f"rk4 {m['rk4_f3']:.2e}: ratio {m['ratio']:.3g}")
+    return lines
 
 
 def table(result) -> str:
@@ -144,25 +235,34 @@ def table(result) -> str:
     for m, r in result["steppers"].items():
         lines.append(f"  {m:<15}{r['steps_per_s']:>12.3g}{r['batch_steps_per_s']:>16.3g}"
                      f"{r.get('batch', ''):>8}")
-    lines.append("work-precision (Clebsch system; error against the mpmath reference; "
-                 "max relative drift)")
+    t = result.get("steppers_targets", {})
+    lines.append(f"work-precision (Clebsch system, T = {t.get('T', 0):g}; error against the "
+                 "mpmath reference; max relative drift)")
     lines.append(f"  {'method':<15}{'h':>6}{'wall_s':>10}{'traj_err':>10}"
                  + "".join(f"{k:>10}" for k in ("f1", "f2", "f3", "f4")))
     for r in result["work_precision"]:
         lines.append(f"  {r['method']:<15}{r['h']:>6g}{r['wall_s']:>10.2e}{r['traj_err']:>10.1e}"
                      + "".join(f"{r['drift'][k]:>10.1e}" for k in ("f1", "f2", "f3", "f4")))
-    t = result.get("steppers_targets", {})
-    ratio = t.get("splitting4_over_rk4_energy_at_equal_time")
-    lines.append("  splitting4 / rk4 energy (f3) error at equal wall time: "
-                 + ("n/a (no overlap of wall times)" if ratio is None else f"{ratio:.3g}"))
-    front = ", ".join(f"{p['method']}@{p['h']:g}" for p in t.get("pareto_front", []))
-    lines.append(f"  Pareto front (wall time vs worst drift of f1..f4): {front}")
-    long = t.get("long_span")
-    if long:
-        lines.append(f"long span T = {long['T']:g}: energy (f3) drift against wall time")
-        lines.append("  " + "; ".join(f"{r['method']}@{r['h']:g}: {r['wall_s']:.2g} s "
-                                      f"{r['drift']['f3']:.1e}" for r in long["rows"]))
-        ratio = long["splitting4_over_rk4_energy_at_equal_time"]
-        lines.append("  splitting4 / rk4 energy error at equal wall time: "
-                     + ("n/a" if ratio is None else f"{ratio:.3g}"))
+    lines += _ratio(t)
+    lines.append(_front(t))
+    for span in t.get("long_spans", []):
+        lines.append(f"long span T = {span['T']:g} (Clebsch system; max relative drift, "
+                     "one run each)")
+        lines.append(f"  {'method':<15}{'h':>6}{'wall_s':>10}"
+                     + "".join(f"{k:>10}" for k in ("f1", "f2", "f3", "f4")))
+        for r in span["rows"]:
+            lines.append(f"  {r['method']:<15}{r['h']:>6g}{r['wall_s']:>10.2e}"
+                         + "".join(f"{r['drift'][k]:>10.1e}" for k in ("f1", "f2", "f3", "f4")))
+        lines += _ratio(span)
+        lines.append(_front(span))
+    rows = t.get("order4_compositions")
+    if rows:
+        lines.append("order-4 compositions of the Lie-Poisson splitting at equal cost "
+                     "(h ~ stages; relative errors)")
+        lines.append(f"  {'system':<11}{'composition':<14}{'stages':>7}{'h':>8}{'wall_s':>10}"
+                     f"{'energy':>10}{'traj':>10}")
+        for r in rows:
+            lines.append(f"  {r['system']:<11}{r['composition']:<14}{r['stages']:>7}"
+                         f"{r['h']:>8.4f}{r['wall_s']:>10.2e}{r['energy_err']:>10.1e}"
+                         f"{r['traj_err']:>10.1e}")
     return "\n".join(lines)

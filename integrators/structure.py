@@ -133,7 +133,10 @@ def p2_pieces(system: ClebschSystem) -> list[Piece]:
 # rotation 2 last gave the least error for the order-4 compositions (measured on the
 # Clebsch system and on physical bodies).
 LIE_POISSON_ORDER = (3, 0, 1, 2, 5, 4)
-P2_ORDER = (0, 1, 2, 3, 4, 5)
+# (all six P2 pieces are rotations: the order changes only the error; of the 720 orders
+# this one gave the least mean trajectory error over Clebsch systems and starts, for the
+# Strang step and for Blanes and Moan's composition)
+P2_ORDER = (3, 1, 2, 4, 5, 0)
 
 
 # -- the quadratic field as a tensor (for the high-precision Taylor reference) ----------

@@ -52,13 +52,14 @@ def symmetric(gammas: Sequence[float]) -> tuple[float, ...]:
 
 
 def from_partitioned(a: Sequence[float], b: Sequence[float]) -> tuple[float, ...]:
-    """The alternating fractions of a symmetric partitioned splitting
-    ``e^{a1 h A} e^{b1 h B} e^{a2 h A} ... e^{b1 h B} e^{a1 h A}`` given by its first
-    halves ``a = (a1, ..., a_m)``, ``b = (b1, ..., b_m)`` (the middle ``A`` stage follows
-    from ``sum a = 1``): with ``Phi = e^{hB} e^{hA}``, ``Phi(al_1 h)`` then
-    ``Phi*(al_2 h)`` gives ``e^{al_1 A} e^{(al_1 + al_2) B} e^{(al_2 + al_3) A} ...``,
-    so the same fractions compose any first-order splitting ``Phi`` into a method of the
-    same order (McLachlan 1995)."""
+    """The alternating fractions of a symmetric partitioned splitting that runs, in this
+    order, ``A(a1 h) B(b1 h) A(a2 h) ... B(b_m h) A(a_mid h) B(b_m h) ... A(a1 h)``
+    (``A(t)``: the flow of ``A`` for time ``t``), given by its first halves
+    ``a = (a1, ..., a_m)``, ``b = (b1, ..., b_m)`` (``b`` adding up to 1/2; ``a_mid``
+    follows). With ``Phi(h) = A(h) B(h)``, ``Phi(al_1 h)`` then ``Phi*(al_2 h)`` runs
+    ``A(al_1 h) B((al_1 + al_2) h) A((al_2 + al_3) h) ...``, and the same fractions
+    compose any first-order splitting ``Phi`` into a method of the same order
+    (McLachlan 1995)."""
     al = []
     for ai, bi in zip(a, b):
         al.append(ai - (al[-1] if al else 0.0))
@@ -73,6 +74,12 @@ _BM_A = (0.0792036964311957, 0.353172906049774, -0.0420650803577195)
 _BM_B = (0.209515106613362, -0.143851773179818)
 BLANES_MOAN_S6 = (_BM_A, (*_BM_B, 0.5 - sum(_BM_B)))
 
+# Omelyan, Mryglod and Folk's order-4 splitting with four stages of least error
+# (Comput. Phys. Commun. 146, 2002; "PEFRL"): A(xi) B((1 - 2 lam)/2) A(chi) B(lam)
+# A(1 - 2 (chi + xi)) B(lam) A(chi) B((1 - 2 lam)/2) A(xi).
+_OMF = (0.1786178958448091, -0.2123418310626054, -0.06626458266981849)  # xi, lam, chi
+OMELYAN_PEFRL = ((_OMF[0], _OMF[2]), ((1.0 - 2.0 * _OMF[1]) / 2.0, _OMF[1]))
+
 #: Step-size fractions ``(al_1, ..., al_n)`` of alternating compositions
 #: ``Phi(al_1 h)``, ``Phi*(al_2 h)``, ``Phi(al_3 h)``, ... of the Lie-Trotter step ``Phi`` of
 #: a splitting and its adjoint (see :func:`compose`). The Strang step is ``(1/2, 1/2)``;
@@ -82,14 +89,16 @@ COMPOSITIONS = {
     "yoshida4": symmetric(triple_jump(2)),
     "suzuki4": symmetric(suzuki_fractal(2)),
     "mclachlan4": symmetric(mclachlan5()),
+    "pefrl4": from_partitioned(*OMELYAN_PEFRL),
     "blanes-moan4": from_partitioned(*BLANES_MOAN_S6),
     "yoshida6": symmetric(nest(triple_jump(2), triple_jump(4))),
     "suzuki6": symmetric(nest(suzuki_fractal(2), suzuki_fractal(4))),
 }
 
-#: The composition behind each ``...4`` method: of the order-4 sets above it has the
-#: least energy and trajectory error at equal cost on the Clebsch system and on physical
-#: bodies (measured in ``clebsch bench --only steppers``, "order-4 compositions").
+#: The composition behind each ``...4`` method: of the order-4 sets above it gave the
+#: least energy error at equal cost, 3 to 40 times below the others, and the least or
+#: near-least trajectory error, on the Clebsch system and on physical bodies (table
+#: "order-4 compositions" of ``clebsch bench --only steppers``).
 ORDER4 = "blanes-moan4"
 
 

@@ -29,6 +29,23 @@ def test_bench_steppers_section(tmp_path, capsys):
             assert r["drift"]["f2"] < 1e-12 and r["drift"]["f3"] < 1e-12
     printed = capsys.readouterr().out
     assert all(m in printed for m in METHODS) and "work-precision" in printed
+    # additive: the comparison at equal wall time over long spans, and the Pareto fronts
+    targets = data["steppers_targets"]
+    for span in [targets, *targets["long_spans"]]:
+        assert {"splitting4_over_rk4_energy_at_equal_time", "matched", "pareto_front"} <= set(span)
+        methods = {r["method"] for r in rows} if span is targets else {
+            r["method"] for r in span["rows"]}
+        assert {p["method"] for p in span["pareto_front"]} <= methods
+        for m in span["matched"]:
+            assert m["ratio"] == pytest.approx(m["f3"] / m["rk4_f3"])
+    long = targets["long_spans"][0]
+    assert long["T"] > 100 and long["matched"], "splitting4 and rk4 wall times must overlap"
+    assert all(r["drift"]["f1"] < 1e-12 for r in long["rows"] if r["method"] == "splitting4")
+    assert "at equal wall time" in printed and "Pareto front" in printed
+    comps = targets["order4_compositions"]
+    assert {r["composition"] for r in comps} >= {"yoshida4", "suzuki4", "blanes-moan4"}
+    assert {r["system"] for r in comps} == {"clebsch", "ellipsoid"}
+    assert all(0 < r["energy_err"] < 1e-4 and 0 < r["traj_err"] < 1e-3 for r in comps)
 
 
 def test_bench_refuses_an_unwritable_json_path(tmp_path, capsys):

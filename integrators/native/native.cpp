@@ -328,6 +328,9 @@ struct SubFlow {
   int i[2] = {0, 0}, j[2] = {0, 0};
   double cu[2] = {0.0, 0.0}, cv[2] = {0.0, 0.0};
   std::vector<Term> terms;
+  // a rotation: q = cq x_k^2, and below |q| = 2^-12 the short series of exp2 with the
+  // powers of cq folded in (one product less on the chain through x_k)
+  double cq = 0.0, ylim = -1.0, dD[4] = {0, 0, 0, 0}, dS[3] = {0, 0, 0};
 };
 
 SubFlow compile_flow(const Pieces& P, int k, double t) {
@@ -351,6 +354,19 @@ SubFlow compile_flow(const Pieces& P, int k, double t) {
     f.kind = (f.nb == 2 && P.shared_q[k]) ? SubFlow::ROTATION : SubFlow::GENERAL;
     f.terms.clear();
   }
+  std::stable_sort(f.terms.begin(), f.terms.end(),
+                   [](const Term& p, const Term& q) { return p.dst < q.dst; });
+  if (f.kind == SubFlow::ROTATION) {
+    f.cq = f.cu[0] * f.cv[0];
+    f.ylim = f.cq != 0.0 ? 0x1p-12 / std::fabs(f.cq) : INFINITY;
+    const double D[4] = {1.0 / 2, 1.0 / 24, 1.0 / 720, 1.0 / 40320};
+    const double S[3] = {1.0 / 6, 1.0 / 120, 1.0 / 5040};
+    double c = f.cq;
+    for (int n = 0; n < 4; ++n, c *= f.cq) {
+      f.dD[n] = D[n] * c;
+      if (n < 3) f.dS[n] = S[n] * c;
+    }
+  }
   return f;
 }
 
@@ -367,6 +383,8 @@ std::vector<SubFlow> compile_stretch(const Pieces& P, size_t lo, size_t hi, doub
       for (const Term& w : all)
         for (const Term& r : all) commute = commute && w.dst != r.a && w.dst != r.b;
       if (commute) {
+        std::stable_sort(all.begin(), all.end(),
+                         [](const Term& p, const Term& q) { return p.dst < q.dst; });
         out.back().terms = all;
         continue;
       }
@@ -382,7 +400,13 @@ inline void sub_flow_lanes(const SubFlow& f, Lanes& x, int nl) {
     for (int l = 0; l < nl; ++l) {
       double y[6];  // every term reads the state before the run: all read first
       std::copy(x[l], x[l] + 6, y);
-      for (const Term& e : f.terms) x[l][e.dst] += (e.c * y[e.a]) * y[e.b];
+      const size_t nt = f.terms.size();
+      for (size_t t = 0; t < nt;) {  // the terms sorted by destination: one sum each
+        const int d = f.terms[t].dst;
+        double sum = 0.0;
+        for (; t < nt && f.terms[t].dst == d; ++t) sum += (f.terms[t].c * y[f.terms[t].a]) * y[f.terms[t].b];
+        x[l][d] = y[d] + sum;
+      }
     }
     return;
   }
@@ -390,9 +414,14 @@ inline void sub_flow_lanes(const SubFlow& f, Lanes& x, int nl) {
     const int i0 = f.i[0], j0 = f.j[0], i1 = f.i[1], j1 = f.j[1];
     for (int l = 0; l < nl; ++l) {
       const double xk = x[l][f.k], U0 = f.cu[0] * xk, V0 = f.cv[0] * xk;
-      const double U1 = f.cu[1] * xk, V1 = f.cv[1] * xk;
+      const double U1 = f.cu[1] * xk, V1 = f.cv[1] * xk, y = xk * xk, y2 = y * y;
       double D, S;
-      exp2(U0 * V0, D, S);
+      if (y <= f.ylim) {
+        D = y * ((f.dD[0] + y * f.dD[1]) + y2 * (f.dD[2] + y * f.dD[3]));
+        S = (1.0 + y * f.dS[0]) + y2 * (f.dS[1] + y * f.dS[2]);
+      } else {
+        exp2(U0 * V0, D, S);
+      }
       const double a = x[l][i0], b = x[l][j0], c = x[l][i1], d = x[l][j1];
       x[l][i0] = a + (D * a + S * (U0 * b));
       x[l][j0] = b + (S * (V0 * a) + D * b);
