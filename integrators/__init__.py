@@ -6,8 +6,9 @@
 (:data:`SPECS`): a kind, the field it discretises, and for the splittings the
 composition (``tables.COMPOSITIONS``) of the symmetric basic step. The default path
 runs the native loops of ``integrators._native``; ``backend="numpy"`` runs the
-reference of ``integrators.reference``, the only path of a coupled body (a full mass
-matrix: the native loops and the splittings need the diagonal energy).
+reference of ``integrators.reference``. ``integrate`` runs a coupled body (a full mass
+matrix: the splittings need the diagonal energy) on the reference; ``integrate_rigid``
+runs it natively on ``backend="auto"``.
 """
 
 from __future__ import annotations
@@ -221,8 +222,8 @@ def _run_six(system, spec, xb, h, steps, every, native, threads):
             out = _loop(lambda x, hh: ref.sequence_step(pieces, seq, x, hh), x6, h, steps, every)
     else:
         form = structure.kirchhoff_form(system, spec.field)
-        kind = getattr(_native, _NATIVE_KIND[spec.kind])
-        out = _native.kirchhoff_run(kind, x6, form.packed, h, steps, every, threads)
+        out = _native.kirchhoff_run(_native_kind(spec), x6, form.packed, h, steps, every,
+                                    threads)
     return out[..., 3:] if embedded else out
 
 
@@ -327,8 +328,13 @@ def integrate_rigid(body, x0, R0, r0, h, steps, method, record_every=1, forces=(
     ``p2-splitting`` and ``p2-splitting4`` advance ``(p, M)`` and rebuild ``R`` by the
     Cayley transform of ``h w`` at the mean ``M`` (exactly orthogonal, second order),
     ``r`` by the trapezoidal rule. A coupled body (``KirchhoffBody.from_mass_matrix``,
-    ``(v, w) = K (p, M)``) runs ``kahan``, ``midpoint`` and ``rk4`` on the numpy reference
-    with the twist from ``body.velocity``; the splittings refuse it.
+    ``(v, w) = K (p, M)``) runs ``kahan``, ``midpoint`` and ``rk4`` with the twist from
+    ``body.velocity`` (natively on ``backend="auto"``, ``K`` read off that twist); the
+    splittings refuse it.
+
+    ``backend``: ``"auto"`` runs every method in a native loop (the numpy reference's
+    steps in the same order), ``"numpy"`` the reference loop of ``_rigid_reference`` or
+    ``_rigid_cayley``.
 
     Returns ``(x, R, r)`` of shapes ``(n, 6)``, ``(n, 3, 3)``, ``(n, 3)``,
     ``n = 1 + steps // record_every``.
@@ -347,7 +353,12 @@ def integrate_rigid(body, x0, R0, r0, h, steps, method, record_every=1, forces=(
     R, r = _check_pose(R0, r0)
     F = _check_forces(forces)
     _check_backend(backend, body)
-    if body.coupled:  # the numpy reference of the one-step method, twist from dH
+    native = _native is not None and backend != "numpy"
+    if body.coupled:
+        if native:  # K = G^-1 read off the exact twist dH (linear: its columns at e_j)
+            K = np.ascontiguousarray(body.velocity(np.eye(6)).T)
+            return _native.cayley_run(_native_kind(spec), x, R, r, K, F, h, steps, every)
+        # the numpy reference of the one-step method, twist from dH
         return _rigid_cayley(_reference_step(spec, body.X, body.DX, 6), body.velocity,
                              x, R, r, F, h, steps, every)
     form = structure.kirchhoff_form(body)
@@ -358,10 +369,17 @@ def integrate_rigid(body, x0, R0, r0, h, steps, method, record_every=1, forces=(
         if len(F):
             basic = [(-1, 0.5), *basic, (-1, 0.5)]
         seq = tables.compose(basic, tables.COMPOSITIONS[spec.composition])
-        if _native is not None and backend != "numpy":
+        if native:
             blocks, ks, ws = _native_sequence(pieces, seq)
             return _native.rigid_run(x, R, r, blocks, ks, ws, form.B, F, h, steps, every)
         return _rigid_reference(pieces, seq, form, x, R, r, F, h, steps, every)
+    if native and spec.kind == "p2":  # the native P2 step in the paper's normal form
+        nf = _normal_form(body)
+        blocks, ks, ws = _native_sequence(*_splitting(nf.system, spec))
+        return _native.p2_cayley_run(x, R, r, form.packed, blocks, ks, ws, nf.sign, nf.s, F,
+                                     h, steps, every)
+    if native:
+        return _native.cayley_run(_native_kind(spec), x, R, r, form.packed, F, h, steps, every)
     name = _name_of(spec)
     return _rigid_cayley(lambda y, t: integrate(body, y, t, 1, name, backend=backend)[1],
                          lambda y: np.concatenate([form.B * y[:3], form.A * y[3:]]),
@@ -425,6 +443,10 @@ def _rigid_cayley(advance, velocity, x, R, r, F, h, steps, every):
         if s % every == 0:
             xs[s // every], Rs[s // every], rs[s // every] = x, R, r
     return xs, Rs, rs
+
+
+def _native_kind(spec: MethodSpec) -> int:
+    return getattr(_native, _NATIVE_KIND[spec.kind])
 
 
 def _name_of(spec: MethodSpec) -> str:

@@ -2,7 +2,8 @@
 
 Speed: steps per second of each method for one trajectory and trajectory-steps per
 second for a batch (native loops on both cores; DOP853 and mpmath run in Python and
-count output intervals of size ``h``, on smaller batches). Work-precision: the Clebsch
+count output intervals of size ``h``, on smaller batches); and of ``integrate_rigid``
+(one body with its pose, the default path next to the numpy reference). Work-precision: the Clebsch
 system over ``T`` at several ``h``: wall time, the final error against the mpmath
 reference (of ``Y`` for the Y flows), the largest relative drift of f1..f4. Long spans:
 the same drifts (no reference needed) over ``T`` up to 10^6, where the error growth of
@@ -20,6 +21,7 @@ import integrators
 from integrators import METHODS, SPECS, MethodSpec, integrate, reference, structure, tables
 from models import ellipsoid
 from models.clebsch import ClebschSystem
+from models.kirchhoff import KirchhoffBody
 
 X0 = np.array([0.3, -0.5, 0.8, 0.7, 0.2, -0.4])
 H = 0.01
@@ -199,15 +201,61 @@ def _order4(quick: bool) -> list:
     return rows
 
 
+def _rigid_bodies():
+    """A diagonal body in Clebsch's case (so that the P2 splittings apply) and a coupled
+    one: the same totals plus a body of mass 1.5 with its centre of mass off the
+    reference point and turned inertia; each with its weight at the centre of mass and
+    a buoyancy at the reference point."""
+    diagonal = KirchhoffBody.from_normal_form((2.0, 1.25, 1.0 / 1.3), mu=-0.2, lam=0.6)
+    c = np.array([0.05, -0.03, -0.1])
+    cx = np.array([[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]])
+    G = np.diag([*diagonal.m, *diagonal.J])
+    G[:3, 3:] -= 1.5 * cx
+    G[3:, :3] += 1.5 * cx
+    G[3:, 3:] += np.array([[0, 0.02, 0], [0.02, 0, -0.01], [0, -0.01, 0]]) - 1.5 * cx @ cx
+    coupled = KirchhoffBody.from_mass_matrix(0.5 * (G + G.T))
+    weight = (np.array([0.0, 0.0, -9.81 * 1.5]), c)
+    buoyancy = (np.array([0.0, 0.0, 9.81 * 1.2]), np.zeros(3))
+    return {"diagonal": (diagonal, (weight, buoyancy)), "coupled": (coupled, (weight, buoyancy))}
+
+
+#: the methods of ``integrate_rigid`` timed on each body
+RIGID_SPEED = {"diagonal": integrators.RIGID_METHODS, "coupled": ("kahan", "midpoint", "rk4")}
+
+
+def _rigid_speed(quick: bool) -> dict:
+    """Steps per second of ``integrate_rigid`` (one body with its pose and two forces),
+    the default path (``auto``: native loops) next to the numpy reference, in one run."""
+    steps = {"auto": 20000 if quick else 200000, "numpy": 200 if quick else 2000}
+    x0, R0, r0 = X0, np.eye(3), np.zeros(3)
+    out = {}
+    for name, (body, forces) in _rigid_bodies().items():
+        rows = {}
+        for method in RIGID_SPEED[name]:
+            row = {}
+            for backend, n in steps.items():
+                def run(body=body, m=method, n=n, forces=forces, b=backend):
+                    integrators.integrate_rigid(body, x0, R0, r0, H, n, m, n, forces, backend=b)
+
+                wall = _best_time(run, 1)
+                row[backend] = n / wall
+            row["speedup"] = row["auto"] / row["numpy"]
+            rows[method] = row
+        out[name] = rows
+    return out
+
+
 def run(args) -> dict:
     quick = bool(getattr(args, "quick", False))
     system = ClebschSystem()
     steppers = {m: _speed(system, m, quick) for m in METHODS}
+    rigid = _rigid_speed(quick)
     wp, targets = _work_precision(system, quick)
     targets["long_spans"] = _long_spans(system, quick)
     if integrators._native is not None:
         targets["order4_compositions"] = _order4(quick)
-    return {"steppers": steppers, "work_precision": wp, "steppers_targets": targets}
+    return {"steppers": steppers, "rigid_steps_per_s": rigid, "work_precision": wp,
+            "steppers_targets": targets}
 
 
 def _front(t) -> str:
@@ -235,6 +283,14 @@ def table(result) -> str:
     for m, r in result["steppers"].items():
         lines.append(f"  {m:<15}{r['steps_per_s']:>12.3g}{r['batch_steps_per_s']:>16.3g}"
                      f"{r.get('batch', ''):>8}")
+    rigid = result.get("rigid_steps_per_s", {})
+    if rigid:
+        lines.append("  integrate_rigid (one body with its pose and two forces; steps/s): "
+                     "auto (native) vs numpy reference")
+    for body, rows in rigid.items():
+        for m, r in rows.items():
+            lines.append(f"  rigid {body:<9}{m:<15}{r['auto']:>12.3g}{r['numpy']:>12.3g}"
+                         f"   x{r['speedup']:.3g}")
     t = result.get("steppers_targets", {})
     lines.append(f"work-precision (Clebsch system, T = {t.get('T', 0):g}; error against the "
                  "mpmath reference; max relative drift)")

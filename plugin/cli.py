@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 import traceback
 
@@ -30,6 +31,17 @@ class UsageError(ValueError):
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2, as for every other bad input
         raise UsageError(f"{self.prog}: {message}")
+
+
+def positive_int(text: str) -> int:
+    """argparse ``type=`` for counts (``--record-every``, ``--workers``)."""
+    try:
+        k = int(text)
+    except ValueError:
+        k = 0
+    if k < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return k
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -68,8 +80,26 @@ def one_line(exc: BaseException) -> str:
     return "; ".join(part.strip() for part in str(exc).splitlines() if part.strip())
 
 
+#: a value that starts like a negative number: ``-0.1,0,0,0,0,1``, ``-1/2``
+_NEGATIVE = re.compile(r"-\.?\d")
+
+
+def attach_negative_values(argv: list[str]) -> list[str]:
+    """``--qvel -0.1,0,0,0,0,1`` -> ``--qvel=-0.1,0,0,0,0,1``. argparse takes a value
+    that starts with ``-`` for an option unless it is a plain number, so a list or a
+    fraction with a leading minus would be refused; no subcommand takes a positional
+    argument or a negative-number option, so nothing else changes meaning."""
+    out: list[str] = []
+    for arg in argv:
+        if out and out[-1].startswith("--") and "=" not in out[-1] and _NEGATIVE.match(arg):
+            out[-1] = f"{out[-1]}={arg}"
+        else:
+            out.append(arg)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
+    argv = attach_negative_values(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     try:
         parser = build_parser()

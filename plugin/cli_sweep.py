@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from plugin import sweep
+from plugin.cli import positive_int
 from plugin.output import check_writable
 
 EPILOG = """examples:
@@ -38,7 +39,7 @@ def register(sub):
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run on this Dask scheduler (tcp://host:port) instead of local "
                         "processes")
-    p.add_argument("--workers", type=_workers, default=None, metavar="N",
+    p.add_argument("--workers", type=positive_int, default=None, metavar="N",
                    help=f"local worker processes (default: the number of cores, "
                         f"{os.cpu_count()})")
     p.add_argument("--resume", action="store_true",
@@ -47,16 +48,6 @@ def register(sub):
                    help="with --report: draw the work-precision picture")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
-
-
-def _workers(text):
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer")
-    return n
 
 
 def run(args) -> int:

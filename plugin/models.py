@@ -51,7 +51,8 @@ def _one_line(exc: Exception) -> str:
     # the plugin's own warning (it names the body) comes after MuJoCo's generic line
     lines = [s.strip() for s in str(exc).splitlines() if s.strip()]
     plugin_lines = [s for s in lines if "clebsch.kirchhoff" in s or s.startswith("body '")]
-    return plugin_lines[-1] if plugin_lines else (lines[0] if lines else repr(exc))
+    # (MuJoCo's XML parser puts the error's kind and line number on its second line)
+    return plugin_lines[-1] if plugin_lines else (" ".join(lines) or repr(exc))
 
 
 def without_plugin(spec: mujoco.MjSpec) -> mujoco.MjSpec:

@@ -20,7 +20,6 @@ recording is either whole or absent.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import datetime as _dt
 import importlib.metadata
@@ -35,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from plugin.cli import positive_int
 from plugin.output import atomic_path, check_writable
 from plugin.simulation import relative_drift  # the one definition of drift
 
@@ -207,23 +207,13 @@ def write_recording(path, runs: Mapping[str, object], record_every: int = 1,
 # --- command-line side ------------------------------------------------------------------
 
 
-def _positive_int(text: str) -> int:
-    try:
-        k = int(text)
-    except ValueError:
-        k = 0
-    if k < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return k
-
-
 def add_recording_arguments(parser, default_name: str = "<model>-<method>") -> None:
     g = parser.add_argument_group("recording")
     g.add_argument("--rrd", metavar="PATH", default=None,
                    help=f"write the rerun recording here (default logs/{default_name}-"
                         "<UTC time>.rrd)")
     g.add_argument("--no-rrd", action="store_true", help="write no recording")
-    g.add_argument("--record-every", type=_positive_int, default=1, metavar="K",
+    g.add_argument("--record-every", type=positive_int, default=1, metavar="K",
                    help="keep every K-th step in the results and the recording (default 1)")
     g.add_argument("--spawn", action="store_true",
                    help="open the recording in the rerun viewer when it is written")

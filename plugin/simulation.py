@@ -206,11 +206,17 @@ class Simulation:
         setup = []
         for fb in self.bodies:
             body = self._kirchhoff(fb)
-            if body.coupled:
-                try:  # zero steps: the stepper's own check of the method against the body
-                    integrators.integrate_rigid(body, np.zeros(6), np.eye(3), np.zeros(3),
-                                                self.dt, 0, self.method)
-                except ValueError:
+            try:  # zero steps: the stepper's own check of the method against the body
+                integrators.integrate_rigid(body, np.zeros(6), np.eye(3), np.zeros(3),
+                                            self.dt, 0, self.method)
+            except ValueError:
+                if not body.coupled and self.method.startswith("p2-"):
+                    raise ValueError(
+                        f"--method: {self.method} needs a body in Clebsch's case (1/m_i = lam "
+                        f"+ mu a_j a_k, a_i = 1/J_i, mu != 0), but body {fb.name!r} is not: use "
+                        "splitting, splitting4, kahan, midpoint, rk4 or a mujoco-* method") \
+                        from None
+                if body.coupled:
                     d = np.linalg.norm(fb.com)
                     why = (f"its centre of mass {d:.3g} m from the ellipsoid's centre" if d > 0
                            else "its principal axes turned from the ellipsoid's")
@@ -219,6 +225,7 @@ class Simulation:
                         f"(its exact sub-flows are rotations about the ellipsoid's axes), but "
                         f"body {fb.name!r} has {why}: use kahan, midpoint, rk4 or a mujoco-* "
                         "method") from None
+                raise
             setup.append((fb, body, self._external(fb)))
         self._integrate_rigid = integrators.integrate_rigid
         return setup

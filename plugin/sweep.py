@@ -388,6 +388,8 @@ def chunks(cells: list[dict], workers: int, min_steps: int = 20_000,
     costs little against running it. Chunk ``k`` takes every ``n``-th cell from ``k``
     on, so each chunk holds the same mix of methods and steps and the chunks cost
     about the same whatever a method's cost per step."""
+    if not cells:  # nothing left (a --resume of a finished sweep)
+        return []
     total = sum(cell_cost(c) for c in cells)
     n = max(1, min(len(cells), workers * per_worker, total // max(1, min_steps)))
     return [cells[k::n] for k in range(n)]

@@ -136,7 +136,8 @@ CASES = [
     ("simulate", ["--qvel", "0,0,inf,1,0,0"], "--qvel"),
     ("simulate", ["--qvel", "1,2"], "--qvel"),
     ("simulate", ["--method", "leapfrog"], "--method"),
-    ("simulate", ["--model", "kirchhoff_ellipsoid", "--method", "p2-splitting"], "p2"),
+    ("simulate", ["--model", "kirchhoff_ellipsoid", "--method", "p2-splitting"],
+     "p2-splitting needs a body in Clebsch's case"),
     ("simulate", ["--record-every", "0"], "--record-every"),
     ("simulate", ["--rrd", "missing/out.rrd"], "--rrd"),
     ("simulate", ["--rrd", "{dir}"], "--rrd"),
@@ -278,3 +279,21 @@ def test_compare_defaults(tmp_path, monkeypatch, capsys):
         assert captured.err.startswith(f"clebsch compare: {', '.join(missing)}: not available")
     else:
         assert captured.err == ""
+
+
+def test_values_with_a_leading_minus_reach_their_flag(tmp_path, monkeypatch, capsys):
+    # argparse alone takes "-0.5,0,..." or "-1/3" for an unknown option
+    assert cli.attach_negative_values(["simulate", "--qvel", "-0.5,0,0,0,0,1", "--dt", "-1",
+                                       "--no-progress"]) == [
+        "simulate", "--qvel=-0.5,0,0,0,0,1", "--dt=-1", "--no-progress"]
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "run.json"
+    assert cli.main(["simulate", "--qvel", "-0.5,0,0,0,0,1", "--duration", "0.01", "--no-rrd",
+                     "--no-progress", "--json", str(out)]) == 0
+    # p = m v along the first axis only, M = J w along the third: p.M = 0 and |p|^2 > 0
+    integrals = json.loads(out.read_text())["integrals"]
+    assert integrals["p_dot_M"]["initial"] == 0 and integrals["p_sq"]["initial"] > 0
+    capsys.readouterr()
+    assert cli.main(["map-invariants", "--eps", "-1/3"]) == 2
+    err = capsys.readouterr().err
+    assert "--eps" in err and "'-1/3'" in err, err

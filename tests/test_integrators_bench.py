@@ -18,6 +18,13 @@ def test_bench_steppers_section(tmp_path, capsys):
     assert set(data["steppers"]) == set(METHODS)
     for row in data["steppers"].values():
         assert row["steps_per_s"] > 0 and row["batch_steps_per_s"] > 0
+    rigid = data["rigid_steps_per_s"]
+    assert set(rigid["diagonal"]) == set(integrators.RIGID_METHODS)
+    assert set(rigid["coupled"]) == {"kahan", "midpoint", "rk4"}
+    for body in rigid.values():
+        for row in body.values():
+            assert row["auto"] > 0 and row["numpy"] > 0
+            assert row["speedup"] == pytest.approx(row["auto"] / row["numpy"])
     rows = data["work_precision"]
     assert {r["method"] for r in rows} == set(METHODS) - {"mpmath"}  # mpmath is the reference
     for r in rows:
@@ -29,6 +36,7 @@ def test_bench_steppers_section(tmp_path, capsys):
             assert r["drift"]["f2"] < 1e-12 and r["drift"]["f3"] < 1e-12
     printed = capsys.readouterr().out
     assert all(m in printed for m in METHODS) and "work-precision" in printed
+    assert "rigid coupled  midpoint" in printed
     # additive: the comparison at equal wall time over long spans, and the Pareto fronts
     targets = data["steppers_targets"]
     for span in [targets, *targets["long_spans"]]:

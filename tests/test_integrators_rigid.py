@@ -232,3 +232,49 @@ def test_integrate_coupled_body_orders_against_the_taylor_reference():
                                                     round(1 / h))[-1] - ref[-1]))
                 for h in hs]
         assert order - 0.2 < np.log2(errs[0] / errs[1]) < order + 0.2, (method, errs)
+
+
+# -- native Cayley-pose loops against the numpy reference ------------------------------
+
+
+def test_native_general_field_and_jacobian_match_the_exact_polynomials():
+    """The hand-written field of 1/2 xi^T K xi against the evaluators of the exact
+    polynomials (K read off the exact twist, as integrate_rigid does)."""
+    x = np.random.default_rng(3).normal(size=(20, 6))
+    K = COUPLED.velocity(np.eye(6)).T
+    assert np.array_equal(K, K.T)
+    for jac, want in ((False, COUPLED.X(x)), (True, COUPLED.DX(x))):
+        got = integrators._native.kirchhoff_field(x, K, jac)
+        assert np.max(np.abs(got - want)) < 1e-14 * np.max(np.abs(want))
+    with pytest.raises(ValueError, match="^coeffs:"):
+        integrators._native.kirchhoff_field(x, np.ones(5), False)
+
+
+CAYLEY_CASES = ([(BODY, m, FORCES) for m in ("kahan", "midpoint", "rk4")]
+                + [(CLEBSCH_BODY, m, FORCES) for m in ("p2-splitting", "p2-splitting4")]
+                + [(COUPLED, m, FORCES_COUPLED) for m in ("kahan", "midpoint", "rk4")])
+
+
+@pytest.mark.parametrize("with_forces", [False, True], ids=["free", "forces"])
+@pytest.mark.parametrize("body,method,forces", CAYLEY_CASES,
+                         ids=[f"{'coupled' if b.coupled else 'diagonal'}-{m}"
+                              for b, m, _ in CAYLEY_CASES])
+def test_native_cayley_pose_matches_reference(body, method, forces, with_forces):
+    forces = forces if with_forces else ()
+    for steps, every, tol in ((1, 1, 1e-13), (1000, 250, 1e-10)):
+        nat = integrate_rigid(body, X0, R0, r0, 0.01, steps, method, every, forces)
+        ref = integrate_rigid(body, X0, R0, r0, 0.01, steps, method, every, forces,
+                              backend="numpy")
+        for a, b in zip(nat, ref):
+            assert a.shape == b.shape
+            assert np.max(np.abs(a - b)) < tol * np.max(np.abs(b)), (method, steps)
+
+
+def test_native_cayley_refuses_a_failed_step_by_name():
+    """Newton's method for the midpoint rule fails at a step far beyond the rotation
+    period; both paths refuse it with an error naming h."""
+    for body in (BODY, COUPLED):
+        for backend in ("auto", "numpy"):
+            with pytest.raises(ValueError, match="^h: Newton's method for the midpoint rule "
+                                                 "did not converge"):
+                integrate_rigid(body, 40.0 * X0, R0, r0, 100.0, 3, "midpoint", backend=backend)

@@ -315,6 +315,13 @@ def test_killed_sweep_resumes_with_every_cell_once(tmp_path, capsys):
     after = sweep.read_rows(out)
     assert sorted(r["hash"] for r in after) == sorted(c["hash"] for c in cells)
     assert out.read_text().endswith("\n") and all(r["status"] == "ok" for r in after)
+    # resuming a finished sweep runs nothing and leaves the file as it is
+    finished = out.read_bytes()
+    assert cli.main(["sweep", "--spec", str(spec_path), "--out", str(out), "--resume",
+                     "--no-progress"]) == 0
+    assert (f"{len(cells)} cells: 0 done, 0 failed, {len(cells)} skipped by --resume;"
+            in capsys.readouterr().out)
+    assert out.read_bytes() == finished
 
 
 def _saddle_step():

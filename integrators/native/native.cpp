@@ -1,12 +1,15 @@
 // Native inner loops of the steppers (bound to Python as integrators._native).
 //
 // Two kinds of loop, both over a batch of 6-dim states (p, M), split across threads:
-//  * Kirchhoff-type fields  sign * Kirchhoff(1/2 sum A M^2 + B p^2)  for Kahan's map,
-//    the implicit midpoint rule (Newton) and RK4; the field and its Jacobian are written
-//    by hand here and tested against the numpy evaluators of the exact polynomials;
+//  * Kirchhoff-type fields  sign * Kirchhoff(1/2 sum A M^2 + B p^2)  (or of a general
+//    energy 1/2 xi^T K xi) for Kahan's map, the implicit midpoint rule (Newton) and RK4;
+//    the fields and their Jacobians are written by hand here and tested against the numpy
+//    evaluators of the exact polynomials;
 //  * splittings: a sequence of exact linear flows of pieces 1/2 c x_k^2 under a linear
 //    bracket, each a pair of 2x2 exponentials (data prepared in integrators/structure.py),
 //    optionally lifted to SE(3) with constant world forces entering as exact kicks.
+// One body with its pose: the SE(3) lift of a splitting, or a one-step method of (p, M)
+// with the Cayley pose update of integrators._rigid_cayley.
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
@@ -63,6 +66,70 @@ inline void jacobian(const Kirchhoff& K, const double* x, double J[6][6]) {
     for (int j = 0; j < 6; ++j) J[i][j] = rows[i][j];
 }
 
+// The twist (v, w) = dH/d(p, M) of the diagonal energy: v = B p, w = A M.
+inline void velocity(const Kirchhoff& K, const double* x, double* nu) {
+  for (int i = 0; i < 3; ++i) {
+    nu[i] = K.B[i] * x[i];
+    nu[3 + i] = K.A[i] * x[3 + i];
+  }
+}
+
+// The general energy H = 1/2 xi^T K xi (K symmetric 6x6, state order p, M; a body whose
+// centre of mass is off the reference point or whose axes are turned): the twist is
+// (v, w) = K xi, and Kirchhoff's field dp/dt = p x w, dM/dt = M x w + p x v.
+struct General {
+  double K[6][6];
+};
+
+inline void cross(const double* a, const double* b, double* c) {
+  c[0] = a[1] * b[2] - a[2] * b[1];
+  c[1] = a[2] * b[0] - a[0] * b[2];
+  c[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+inline void velocity(const General& G, const double* x, double* nu) {
+  for (int i = 0; i < 6; ++i) {
+    double s = 0.0;
+    for (int j = 0; j < 6; ++j) s += G.K[i][j] * x[j];
+    nu[i] = s;
+  }
+}
+
+inline void field(const General& G, const double* x, double* f) {
+  double nu[6], a[3], b[3];
+  velocity(G, x, nu);
+  cross(x, nu + 3, f);  // p x w
+  cross(x + 3, nu + 3, a);
+  cross(x, nu, b);
+  for (int i = 0; i < 3; ++i) f[3 + i] = a[i] + b[i];
+}
+
+// Column j of the Jacobian, by the product rule on the cross products: with
+// dw/dx_j = K[3:, j] and dv/dx_j = K[:3, j],
+//   d(p x w) = dp x w + p x dw,   d(M x w + p x v) = dM x w + M x dw + dp x v + p x dv,
+// where dp = e_j for j < 3 and dM = e_{j-3} for j >= 3.
+inline void jacobian(const General& G, const double* x, double J[6][6]) {
+  double nu[6];
+  velocity(G, x, nu);
+  const double* p = x;
+  const double* M = x + 3;
+  for (int j = 0; j < 6; ++j) {
+    const double dv[3] = {G.K[0][j], G.K[1][j], G.K[2][j]};
+    const double dw[3] = {G.K[3][j], G.K[4][j], G.K[5][j]};
+    double a[3], b[3], c[3], e[3] = {0.0, 0.0, 0.0}, ew[3], ev[3];
+    cross(p, dw, a);
+    cross(M, dw, b);
+    cross(p, dv, c);
+    e[j % 3] = 1.0;
+    cross(e, nu + 3, ew);  // e x w
+    cross(e, nu, ev);      // e x v
+    for (int i = 0; i < 3; ++i) {
+      J[i][j] = a[i] + (j < 3 ? ew[i] : 0.0);
+      J[3 + i][j] = b[i] + c[i] + (j < 3 ? ev[i] : ew[i]);
+    }
+  }
+}
+
 // Solve A y = b (6x6, partial pivoting); false when a pivot is below kNearSingular
 // times the largest one, or not finite.
 inline bool solve6(double A[6][6], double* b) {
@@ -99,8 +166,9 @@ inline bool solve6(double A[6][6], double* b) {
 
 enum Method { KAHAN = 0, MIDPOINT = 1, RK4 = 2 };
 
-// one step in place; returns 0 on success, 1 singular matrix, 2 Newton failure
-inline int kirchhoff_step(const Kirchhoff& K, int method, double h, double* x) {
+// one step in place (Field: Kirchhoff or General); returns 0 on success, 1 singular matrix, 2 Newton failure
+template <class Field>
+inline int kirchhoff_step(const Field& K, int method, double h, double* x) {
   double J[6][6];
   if (method == KAHAN) {
     const double eps = 0.5 * h;
@@ -519,6 +587,23 @@ Array pieces_run(const Array& x0, const Array& blocks, const py::array_t<int>& s
   return out;
 }
 
+// The kick of the constant world forces for time t: F_body = R^T F_world adds to p, and
+// its moment point x F_body to M (force by force, as integrators._kick).
+inline void kick(double* x, const double* R, const double* F, long nf, double t) {
+  for (long f = 0; f < nf; ++f) {
+    const double* Fw = F + 6 * f;
+    const double* c = Fw + 3;
+    double Fb[3];
+    for (int i = 0; i < 3; ++i) Fb[i] = R[i] * Fw[0] + R[3 + i] * Fw[1] + R[6 + i] * Fw[2];
+    x[0] += t * Fb[0];
+    x[1] += t * Fb[1];
+    x[2] += t * Fb[2];
+    x[3] += t * (c[1] * Fb[2] - c[2] * Fb[1]);
+    x[4] += t * (c[2] * Fb[0] - c[0] * Fb[2]);
+    x[5] += t * (c[0] * Fb[1] - c[1] * Fb[0]);
+  }
+}
+
 // SE(3) lift: rotation pieces (k >= 3) turn R by the transpose of the map they apply to
 // the body vectors, drift pieces (k < 3) move r by t R v with v_k = vel[k] p_k; a piece
 // index -1 is a kick by the constant world forces.
@@ -551,18 +636,7 @@ py::tuple rigid_run(const Array& x0, const Array& R0, const Array& r0, const Arr
         const int k = P.seq_k[n];
         const double t = P.seq_w[n] * h;
         if (k < 0) {
-          for (long f = 0; f < nf; ++f) {
-            const double* Fw = F + 6 * f;
-            const double* c = Fw + 3;
-            double Fb[3];
-            for (int i = 0; i < 3; ++i) Fb[i] = R[i] * Fw[0] + R[3 + i] * Fw[1] + R[6 + i] * Fw[2];
-            x[0] += t * Fb[0];
-            x[1] += t * Fb[1];
-            x[2] += t * Fb[2];
-            x[3] += t * (c[1] * Fb[2] - c[2] * Fb[1]);
-            x[4] += t * (c[2] * Fb[0] - c[0] * Fb[2]);
-            x[5] += t * (c[0] * Fb[1] - c[1] * Fb[0]);
-          }
+          kick(x, R, F, nf, t);
           continue;
         }
         const double pk = x[k];
@@ -593,10 +667,160 @@ py::tuple rigid_run(const Array& x0, const Array& R0, const Array& r0, const Arr
   return py::make_tuple(xs, Rs, rs);
 }
 
-Array kirchhoff_field(const Array& x, const Array& coeffs, bool jac) {
-  check_state(x);
+// -- one-step methods with the Cayley pose update ------------------------------------------
+
+// The pose of a one-step method of (p, M), as integrators._rigid_cayley: per step a half
+// kick, the free step x -> x', R' = R cay(h w) with w the angular velocity at the mean
+// (x + x')/2, r' = r + h/2 (R v(x) + R' v(x')), a half kick. cay(W) = (I - W/2)^-1 (I + W/2)
+// of W = [a]x is, in closed form with b = a/2, I + 2 ([b]x + [b]x^2) / (1 + |b|^2):
+// exactly orthogonal up to round-off, like the solve of the reference.
+inline void cayley_pose(const double* w, double h, const double* R, double* Rn) {
+  const double b[3] = {0.5 * (h * w[0]), 0.5 * (h * w[1]), 0.5 * (h * w[2])};
+  const double B[3][3] = {{0.0, -b[2], b[1]}, {b[2], 0.0, -b[0]}, {-b[1], b[0], 0.0}};
+  const double g = 2.0 / (1.0 + (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]));
+  double C[3][3];
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) {
+      const double B2 = B[i][0] * B[0][j] + B[i][1] * B[1][j] + B[i][2] * B[2][j];
+      C[i][j] = (i == j ? 1.0 : 0.0) + g * (B[i][j] + B2);
+    }
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j)
+      Rn[3 * i + j] = R[3 * i] * C[0][j] + R[3 * i + 1] * C[1][j] + R[3 * i + 2] * C[2][j];
+}
+
+struct Pose {
+  Array xs, Rs, rs;
+  double x[6], R[9], r[3];
+  Pose(const Array& x0, const Array& R0, const Array& r0, long nrec)
+      : xs({nrec, 6L}), Rs({nrec, 3L, 3L}), rs({nrec, 3L}) {
+    if (x0.size() != 6 || R0.size() != 9 || r0.size() != 3)
+      throw std::invalid_argument("x0, R0, r0: expected sizes 6, 9, 3");
+    std::copy(x0.data(), x0.data() + 6, x);
+    std::copy(R0.data(), R0.data() + 9, R);
+    std::copy(r0.data(), r0.data() + 3, r);
+  }
+};
+
+// advance(x): the free step in place (0 or an error code); vel(x, nu): the twist.
+template <class Advance, class Vel>
+Failure cayley_loop(Pose& P, const Array& forces, double h, long steps, long every,
+                    Advance advance, Vel vel) {
+  const long nrec = 1 + steps / every, nf = forces.shape(0);
+  const double* F = forces.data();
+  double *ox = P.xs.mutable_data(), *oR = P.Rs.mutable_data(), *orr = P.rs.mutable_data();
+  double *x = P.x, *R = P.R, *r = P.r;
+  std::copy(x, x + 6, ox);
+  std::copy(R, R + 9, oR);
+  std::copy(r, r + 3, orr);
+  long rec = 1;
+  for (long s = 1; s <= steps; ++s) {
+    if (nf) kick(x, R, F, nf, 0.5 * h);
+    double xn[6], m[6], nu[6], nun[6], Rn[9];
+    std::copy(x, x + 6, xn);
+    if (const int code = advance(xn)) return {code, s};
+    for (int i = 0; i < 6; ++i) m[i] = 0.5 * (x[i] + xn[i]);
+    vel(m, nu);
+    cayley_pose(nu + 3, h, R, Rn);
+    vel(x, nu);
+    vel(xn, nun);
+    for (int i = 0; i < 3; ++i) {
+      const double a = R[3 * i] * nu[0] + R[3 * i + 1] * nu[1] + R[3 * i + 2] * nu[2];
+      const double b = Rn[3 * i] * nun[0] + Rn[3 * i + 1] * nun[1] + Rn[3 * i + 2] * nun[2];
+      r[i] += 0.5 * h * (a + b);
+    }
+    std::copy(xn, xn + 6, x);
+    std::copy(Rn, Rn + 9, R);
+    if (nf) kick(x, R, F, nf, 0.5 * h);
+    if (s % every == 0 && rec < nrec) {
+      std::copy(x, x + 6, ox + 6 * rec);
+      std::copy(R, R + 9, oR + 9 * rec);
+      std::copy(r, r + 3, orr + 3 * rec);
+      ++rec;
+    }
+  }
+  return {};
+}
+
+void check_forces(const Array& forces) {
+  if (forces.ndim() != 2 || forces.shape(1) != 6)
+    throw std::invalid_argument("forces: expected shape (n, 6)");
+}
+
+// coeffs: (A1..A3, B1..B3, sign) of a diagonal body, or the 36 entries of K (row-major)
+py::tuple cayley_run(int method, const Array& x0, const Array& R0, const Array& r0,
+                     const Array& coeffs, const Array& forces, double h, long steps, long every) {
+  if (method < 0 || method > 2) throw std::invalid_argument("method: unknown native method");
+  check_forces(forces);
+  Pose P(x0, R0, r0, 1 + steps / every);
+  const double* c = coeffs.data();
+  Failure f;
+  if (coeffs.size() == 7) {
+    const Kirchhoff K{{c[0], c[1], c[2]}, {c[3], c[4], c[5]}, c[6]};
+    py::gil_scoped_release release;
+    f = cayley_loop(P, forces, h, steps, every,
+                    [&](double* y) { return kirchhoff_step(K, method, h, y); },
+                    [&](const double* y, double* nu) { velocity(K, y, nu); });
+  } else if (coeffs.size() == 36) {
+    General G;
+    for (int i = 0; i < 36; ++i) G.K[i / 6][i % 6] = c[i];
+    py::gil_scoped_release release;
+    f = cayley_loop(P, forces, h, steps, every,
+                    [&](double* y) { return kirchhoff_step(G, method, h, y); },
+                    [&](const double* y, double* nu) { velocity(G, y, nu); });
+  } else {
+    throw std::invalid_argument("coeffs: expected (A1..A3, B1..B3, sign) or the 36 entries of K");
+  }
+  raise_failure(f, h);
+  return py::make_tuple(P.xs, P.Rs, P.rs);
+}
+
+// The P2 splitting of a diagonal body in Clebsch's case: each free step maps x = (p, M) to
+// the paper's normal form z = sign (s p, M), runs one step of the sequence of pieces (as
+// pieces_run does for one step), and maps back.
+py::tuple p2_cayley_run(const Array& x0, const Array& R0, const Array& r0, const Array& coeffs,
+                        const Array& blocks, const py::array_t<int>& seq_k, const Array& seq_w,
+                        double sign, double s, const Array& forces, double h, long steps,
+                        long every) {
+  if (coeffs.size() != 7) throw std::invalid_argument("coeffs: expected (A1..A3, B1..B3, sign)");
+  check_forces(forces);
+  const Pieces PC = make_pieces(blocks, seq_k, seq_w);
+  const size_t n = PC.seq_k.size();
+  for (int k : PC.seq_k)
+    if (k < 0) throw std::invalid_argument("seq: the kicks are applied by the pose loop");
+  if (n == 0) throw std::invalid_argument("seq: no active piece");
+  const bool merge = n >= 2 && PC.seq_k[0] == PC.seq_k[n - 1];
+  const std::vector<SubFlow> body = compile_stretch(PC, 1, merge ? n - 1 : n, h);
+  const SubFlow first = compile_flow(PC, PC.seq_k[0], PC.seq_w[0] * h);
+  const SubFlow last = compile_flow(PC, PC.seq_k[n - 1], PC.seq_w[n - 1] * h);
   const double* c = coeffs.data();
   const Kirchhoff K{{c[0], c[1], c[2]}, {c[3], c[4], c[5]}, c[6]};
+  Pose P(x0, R0, r0, 1 + steps / every);
+  {
+    py::gil_scoped_release release;
+    cayley_loop(P, forces, h, steps, every,
+                [&](double* y) {
+                  Lanes z;
+                  for (int i = 0; i < 3; ++i) {
+                    z[0][i] = sign * (s * y[i]);
+                    z[0][3 + i] = sign * y[3 + i];
+                  }
+                  sub_flow_lanes(first, z, 1);
+                  for (const SubFlow& f : body) sub_flow_lanes(f, z, 1);
+                  if (merge) sub_flow_lanes(last, z, 1);
+                  for (int i = 0; i < 3; ++i) {
+                    y[i] = sign * (z[0][i] / s);
+                    y[3 + i] = sign * z[0][3 + i];
+                  }
+                  return 0;
+                },
+                [&](const double* y, double* nu) { velocity(K, y, nu); });
+  }
+  return py::make_tuple(P.xs, P.Rs, P.rs);
+}
+
+template <class Field>
+Array field_of(const Field& K, const Array& x, bool jac) {
   const long n = x.shape(0);
   Array out = jac ? Array({n, 6L, 6L}) : Array({n, 6L});
   double* o = out.mutable_data();
@@ -613,11 +837,23 @@ Array kirchhoff_field(const Array& x, const Array& coeffs, bool jac) {
   return out;
 }
 
+Array kirchhoff_field(const Array& x, const Array& coeffs, bool jac) {
+  check_state(x);
+  const double* c = coeffs.data();
+  if (coeffs.size() == 7)
+    return field_of(Kirchhoff{{c[0], c[1], c[2]}, {c[3], c[4], c[5]}, c[6]}, x, jac);
+  if (coeffs.size() != 36)
+    throw std::invalid_argument("coeffs: expected (A1..A3, B1..B3, sign) or the 36 entries of K");
+  General G;
+  for (int i = 0; i < 36; ++i) G.K[i / 6][i % 6] = c[i];
+  return field_of(G, x, jac);
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_native, m) {
   m.doc() = "compiled stepper loops of clebsch";
-  m.attr("abi_version") = 2;
+  m.attr("abi_version") = 3;
   m.attr("KAHAN") = int(KAHAN);
   m.attr("MIDPOINT") = int(MIDPOINT);
   m.attr("RK4") = int(RK4);
@@ -631,6 +867,17 @@ PYBIND11_MODULE(_native, m) {
         py::arg("seq_k"), py::arg("seq_w"), py::arg("vel"), py::arg("forces"), py::arg("h"),
         py::arg("steps"), py::arg("every"),
         "a Lie-Poisson splitting lifted to SE(3), with kicks by constant world forces");
+  m.def("cayley_run", &cayley_run, py::arg("method"), py::arg("x0"), py::arg("R0"),
+        py::arg("r0"), py::arg("coeffs"), py::arg("forces"), py::arg("h"), py::arg("steps"),
+        py::arg("every"),
+        "Kahan / midpoint / RK4 of a diagonal (7 coeffs) or general (36: K) body with the "
+        "Cayley pose update and kicks by constant world forces");
+  m.def("p2_cayley_run", &p2_cayley_run, py::arg("x0"), py::arg("R0"), py::arg("r0"),
+        py::arg("coeffs"), py::arg("blocks"), py::arg("seq_k"), py::arg("seq_w"),
+        py::arg("sign"), py::arg("s"), py::arg("forces"), py::arg("h"), py::arg("steps"),
+        py::arg("every"),
+        "the P2 splitting in the normal form z = sign (s p, M) with the Cayley pose update");
   m.def("kirchhoff_field", &kirchhoff_field, py::arg("x"), py::arg("coeffs"), py::arg("jacobian"),
-        "the hand-written field (or its Jacobian) of the native loops, for testing");
+        "the hand-written field (or its Jacobian) of the native loops, for testing; "
+        "coeffs: (A1..A3, B1..B3, sign) or the 36 entries of K");
 }
