@@ -204,8 +204,9 @@ def _order4(quick: bool) -> list:
 def _rigid_bodies():
     """A diagonal body in Clebsch's case (so that the P2 splittings apply) and a coupled
     one: the same totals plus a body of mass 1.5 with its centre of mass off the
-    reference point and turned inertia; each with its weight at the centre of mass and
-    a buoyancy at the reference point."""
+    reference point and turned inertia; each neutrally buoyant, its weight at the centre
+    of mass and the buoyancy at the reference point (a righting couple, no net force, so
+    that long runs stay bounded)."""
     diagonal = KirchhoffBody.from_normal_form((2.0, 1.25, 1.0 / 1.3), mu=-0.2, lam=0.6)
     c = np.array([0.05, -0.03, -0.1])
     cx = np.array([[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]])
@@ -215,7 +216,7 @@ def _rigid_bodies():
     G[3:, 3:] += np.array([[0, 0.02, 0], [0.02, 0, -0.01], [0, -0.01, 0]]) - 1.5 * cx @ cx
     coupled = KirchhoffBody.from_mass_matrix(0.5 * (G + G.T))
     weight = (np.array([0.0, 0.0, -9.81 * 1.5]), c)
-    buoyancy = (np.array([0.0, 0.0, 9.81 * 1.2]), np.zeros(3))
+    buoyancy = (np.array([0.0, 0.0, 9.81 * 1.5]), np.zeros(3))
     return {"diagonal": (diagonal, (weight, buoyancy)), "coupled": (coupled, (weight, buoyancy))}
 
 

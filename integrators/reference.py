@@ -71,13 +71,18 @@ def midpoint_step(F: Callable, DF: Callable, x: np.ndarray, h: float,
     x = np.asarray(x, float)
     eye = np.eye(x.shape[-1])
     y = x + h * F(x + 0.5 * h * F(x))
+    dprev = np.inf
     for _ in range(max_iter):
         m = 0.5 * (x + y)
         d = _solve(eye - 0.5 * h * DF(m), y - x - h * F(m), h,
                    "the Newton matrix I - (h/2) DX of the midpoint rule")
         y = y - d
-        if np.max(np.abs(d)) <= 4 * _ROUND * max(np.max(np.abs(y)), 1e-300):
+        dmax = np.max(np.abs(d))
+        scale = _ROUND * max(np.max(np.abs(y)), 1e-300)
+        # converged, or stalled at the round-off floor of the residual
+        if dmax <= 4 * scale or (dmax >= dprev and dmax <= 64 * scale):
             return y
+        dprev = dmax
     raise SingularStepError(f"h: Newton's method for the midpoint rule did not converge "
                             f"at h = {h!r}; use a smaller |h|")
 

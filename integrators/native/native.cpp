@@ -201,6 +201,7 @@ inline int kirchhoff_step(const Field& K, int method, double h, double* x) {
   for (int i = 0; i < 6; ++i) m[i] = x[i] + 0.5 * h * f[i];
   field(K, m, f);
   for (int i = 0; i < 6; ++i) y[i] = x[i] + h * f[i];
+  double dprev = HUGE_VAL;
   for (int it = 0; it < 50; ++it) {
     for (int i = 0; i < 6; ++i) m[i] = 0.5 * (x[i] + y[i]);
     field(K, m, f);
@@ -217,10 +218,13 @@ inline int kirchhoff_step(const Field& K, int method, double h, double* x) {
       dmax = std::max(dmax, std::fabs(g[i]));
       ymax = std::max(ymax, std::fabs(y[i]));
     }
-    if (dmax <= 4 * kRound * std::max(ymax, 1e-300)) {
+    // converged, or stalled at the round-off floor of the residual
+    const double scale = kRound * std::max(ymax, 1e-300);
+    if (dmax <= 4 * scale || (dmax >= dprev && dmax <= 64 * scale)) {
       std::copy(y, y + 6, x);
       return 0;
     }
+    dprev = dmax;
   }
   return 2;
 }
