@@ -129,12 +129,15 @@ def _coupled(system) -> bool:
     return isinstance(system, KirchhoffBody) and system.coupled
 
 
-def _check_backend(backend, system):
+def _check_backend(backend, system, coupled_native=False):
+    """``coupled_native``: the caller has native loops for a body with a full mass matrix
+    (``integrate_rigid`` does, ``integrate`` does not yet)."""
     if backend not in ("auto", "native", "numpy"):
         raise ValueError(f"backend: expected 'auto', 'native' or 'numpy', got {backend!r}")
-    if backend == "native" and _coupled(system):
-        raise ValueError("backend: the native loops need a diagonal kinetic energy; a body "
-                         "with a full mass matrix runs on 'numpy' (or 'auto')")
+    if backend == "native" and _coupled(system) and not coupled_native:
+        raise ValueError("backend: the native loops of integrate need a diagonal kinetic "
+                         "energy; a body with a full mass matrix runs on 'numpy' (or 'auto'), "
+                         "and natively in integrate_rigid")
 
 
 def _threads(batch: int, threads: int | None) -> int:
@@ -352,7 +355,7 @@ def integrate_rigid(body, x0, R0, r0, h, steps, method, record_every=1, forces=(
         raise ValueError(f"x0: expected shape (6,) for one body, got {x.shape}")
     R, r = _check_pose(R0, r0)
     F = _check_forces(forces)
-    _check_backend(backend, body)
+    _check_backend(backend, body, coupled_native=True)
     native = _native is not None and backend != "numpy"
     if body.coupled:
         if native:  # K = G^-1 read off the exact twist dH (linear: its columns at e_j)

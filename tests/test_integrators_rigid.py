@@ -218,8 +218,15 @@ def test_splittings_refuse_a_coupled_body(method):
         integrate_rigid(COUPLED, X0, R0, r0, 0.01, 3, method)
     with pytest.raises(ValueError, match=f"^method: '{method}' needs a diagonal kinetic energy"):
         integrators.integrate(COUPLED, X0, 0.01, 3, method)
-    with pytest.raises(ValueError, match="^backend: the native loops need a diagonal"):
-        integrate_rigid(COUPLED, X0, R0, r0, 0.01, 3, "midpoint", backend="native")
+    with pytest.raises(ValueError, match="^backend: the native loops of integrate need"):
+        integrators.integrate(COUPLED, X0, 0.01, 3, "midpoint", backend="native")
+
+
+def test_coupled_body_runs_natively_with_its_pose():
+    native = integrate_rigid(COUPLED, X0, R0, r0, 0.01, 30, "midpoint", backend="native")
+    auto = integrate_rigid(COUPLED, X0, R0, r0, 0.01, 30, "midpoint")
+    for a, b in zip(native, auto, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_integrate_coupled_body_orders_against_the_taylor_reference():
