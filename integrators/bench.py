@@ -134,6 +134,7 @@ LONG_SPANS = {
           "midpoint": (0.2,), "kahan": (0.05,)},
     1e6: {"splitting4": (0.4, 0.2), "rk4": (0.1, 0.05, 0.02), "midpoint": (0.2,),
           "p2-splitting": (0.2,)},
+    1e7: {"splitting4": (0.4,), "rk4": (0.05, 0.02)},
 }
 LONG_SPANS_QUICK = {1e3: {"splitting4": (0.4, 0.2), "rk4": (0.1, 0.05, 0.02),
                           "midpoint": (0.2,)}}

@@ -51,9 +51,32 @@ def bilinear_exponents(n: int) -> list[tuple[int, ...]]:
     return [(0,) * (2 * n), *unit, *prods]
 
 
-def _values(x: Sequence[int], y: Sequence[int], p: int) -> list[int]:
-    """The bilinear monomials at ``(x, y)`` mod p, in the order of ``bilinear_exponents``."""
-    return [1, *x, *y, *(a * b % p for a in x for b in y)]
+def quadratic_exponents(n: int) -> list[tuple[int, ...]]:
+    """Total degree <= 2 in ``(x, y)``: the bilinear monomials, then ``x_i x_j`` and
+    ``y_i y_j`` (i <= j). It holds the one-point quadrics ``Q(x)`` as well."""
+    squares = [m for m in poly.monomials(2 * n, 2)
+               if sum(m[:n]) in (0, 2)]
+    return [*bilinear_exponents(n), *squares]
+
+
+#: the monomial bases a search can run in, by name
+BASES = {"bilinear": bilinear_exponents, "quadratic": quadratic_exponents}
+
+
+def exponents_of(basis: str, n: int) -> list[tuple[int, ...]]:
+    if basis not in BASES:
+        raise ValueError(f"basis: unknown basis {basis!r}; known: {', '.join(BASES)}")
+    return BASES[basis](n)
+
+
+def _values(x: Sequence[int], y: Sequence[int], p: int, basis: str = "bilinear") -> list[int]:
+    """The monomials of ``basis`` at ``(x, y)`` mod p, in the order of its exponents."""
+    out = [1, *x, *y, *(a * b % p for a in x for b in y)]
+    if basis == "quadratic":
+        z = [*x, *y]
+        out += [z[i] * z[j] % p for zs in (range(len(x)), range(len(x), len(z)))
+                for i in zs for j in zs if i <= j]
+    return out
 
 
 # -- linear algebra over F_p -----------------------------------------------------------
@@ -143,16 +166,17 @@ class _ModularMap:
 
 @dataclass(frozen=True)
 class TwoPointRatio:
-    """``f(x, y) = N(x, y) / D(x, y)`` over the monomials ``bilinear_exponents(dim)``
+    """``f(x, y) = N(x, y) / D(x, y)`` over the monomials of ``basis``
     (exact coefficients); conserved means ``f(x, phi x) = f(phi x, phi^2 x)``."""
 
     numerator: tuple  # fmpq coefficients
     denominator: tuple
     dim: int
+    basis: str = "bilinear"
 
     @cached_property
     def exponents(self) -> list:
-        return bilinear_exponents(self.dim)
+        return exponents_of(self.basis, self.dim)
 
     def polynomials(self, names: Sequence[str] | None = None) -> tuple:
         """``(N, D)`` as polynomials in ``(x, y)``; default names ``x1.. , y1..``."""
@@ -177,9 +201,9 @@ class TwoPointRatio:
 
     def on_graph(self, phi: RationalMap) -> tuple:
         """``I(x) = f(x, phi(x))`` as ``(numerator, denominator)`` polynomials in the
-        state: ``y`` enters with degree <= 1, so ``d(x) N(x, phi x)`` is polynomial."""
+        state: with ``k`` the highest degree in ``y``, ``d(x)^k N(x, phi x)`` is polynomial."""
         R = phi.ring
-        one = R.from_dict({(0,) * R.nvars(): 1})
+        k = max(sum(m[self.dim:]) for m in self.exponents)
         out = []
         for vec in (self.numerator, self.denominator):
             acc = R.from_dict({})
@@ -189,9 +213,9 @@ class TwoPointRatio:
                 term = R.from_dict({(0,) * R.nvars(): c})
                 for i, e in enumerate(m[: self.dim]):
                     term *= R.gens()[i] ** e
-                ys = [j for j, e in enumerate(m[self.dim:]) if e]
-                term *= phi.numerators[ys[0]] if ys else phi.denominator * one
-                acc += term
+                for j, e in enumerate(m[self.dim:]):
+                    term *= phi.numerators[j] ** e
+                acc += term * phi.denominator ** (k - sum(m[self.dim:]))
             out.append(acc)
         return tuple(out)
 
@@ -210,22 +234,36 @@ class TwoPointSearch:
     orbits: int
     seconds: float
     notes: list = field(default_factory=list)
+    basis: str = "bilinear"
+    #: per eigenvalue in F_p of the separating map: (algebraic, geometric) multiplicity
+    eigenspaces: list = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        """Every conserved ratio of the basis is one of ``ratios`` (up to a Moebius
+        change within its pair): the pair space split, so no family is larger than a
+        pair, and each pair is an eigenvector of an eigenvalue in F_p whose eigenspace
+        is a line, all of which were tried."""
+        return self.pair_space > 0 and all(g == 1 for _, g in self.eigenspaces) and not any(
+            "split" in n or "degenerate" in n for n in self.notes)
 
 
-def search(phi: RationalMap, orbits: int = 8, seed: int = 0, p: int = PRIME) -> TwoPointSearch:
-    """Conserved ratios ``N / D`` of bidegree <= (1, 1) (see the module docstring)."""
+def search(phi: RationalMap, orbits: int = 8, seed: int = 0, p: int = PRIME,
+           basis: str = "bilinear") -> TwoPointSearch:
+    """Conserved ratios ``N / D`` with ``N, D`` in ``basis`` (bilinear: bidegree
+    <= (1, 1); quadratic: total degree <= 2 in ``(x, y)``); see the module docstring."""
     t0 = time.perf_counter()
     if orbits < 5:
         raise ValueError(f"orbits: need at least 5 (4 to build, 1 to check), got {orbits}")
     n = phi.dim
-    ncols = len(bilinear_exponents(n))
+    ncols = len(exponents_of(basis, n))
     fp = _ModularMap(phi, p)
     rng = random.Random(seed)
 
     def point():
         return [rng.randrange(p) for _ in range(n)]
 
-    graph = _echelon(_null([_values(x, fp(x), p) for x in (point() for _ in range(ncols + 10))],
+    graph = _echelon(_null([_values(x, fp(x), p, basis) for x in (point() for _ in range(ncols + 10))],
                            ncols, p), p)
     # coordinates modulo the graph relations: drop their pivot columns
     gpiv = _pivots(graph)
@@ -243,7 +281,7 @@ def search(phi: RationalMap, orbits: int = 8, seed: int = 0, p: int = PRIME) -> 
     kernels = []
     for _ in range(orbits):
         o = fp.orbit(point(), ncols + 20)
-        K = _null([_values(o[k], o[k + 1], p) for k in range(len(o) - 1)], ncols, p)
+        K = _null([_values(o[k], o[k + 1], p, basis) for k in range(len(o) - 1)], ncols, p)
         kernels.append(_echelon([reduce(v) for v in K], p))
     union = len(_echelon([v for K in kernels for v in K], p))
     build = kernels[:4]
@@ -252,7 +290,7 @@ def search(phi: RationalMap, orbits: int = 8, seed: int = 0, p: int = PRIME) -> 
         complements += _null(build[i] + build[j], m, p)
     T = _echelon(_null(complements, m, p), p)
     S = [_echelon(_intersect(K, T, m, p), p) for K in build]
-    notes, ratios, candidates = [], [], 0
+    notes, ratios, candidates, eigenspaces = [], [], 0, []
     if not T or len(S[0]) + len(S[1]) != len(T) or _intersect(S[0], S[1], m, p):
         notes.append("orbit kernels do not split the pair space: families larger than "
                      "pairs are not separated by this search")
@@ -272,7 +310,7 @@ def search(phi: RationalMap, orbits: int = 8, seed: int = 0, p: int = PRIME) -> 
         except ZeroDivisionError:  # orbit 3 or 4 kernels meet S_1 or S_2: no graph map
             notes.append("orbit kernels 3, 4 are degenerate: rerun with another seed")
             return TwoPointSearch([], ncols, len(graph), [len(K) for K in kernels], union,
-                                  len(T), 0, orbits, time.perf_counter() - t0, notes)
+                                  len(T), 0, orbits, time.perf_counter() - t0, notes, basis)
         S1, S2 = flint.nmod_mat(S[0], p), flint.nmod_mat(S[1], p)
         _, factors = E.charpoly().factor()
         for f, mult in factors:
@@ -281,20 +319,23 @@ def search(phi: RationalMap, orbits: int = 8, seed: int = 0, p: int = PRIME) -> 
             lam = int(-f.coeffs()[0]) % p
             ident = flint.nmod_mat(k, k, [int(i == j) * lam for i in range(k) for j in range(k)], p)
             ns, dim = (E - ident).transpose().nullspace()
+            eigenspaces.append((mult, dim))
             for c in range(dim):
                 candidates += 1
                 s = flint.nmod_mat([[int(ns[i, c]) for i in range(k)]], p)
                 W = _echelon([[int(v) for v in (s * S1).entries()],
                               [int(v) for v in (s * L3 * S2).entries()]], p)
                 if len(W) == 2 and all(len(_intersect(K, W, m, p)) == 1 for K in kernels):
-                    ratios.append(_lift(W, keep, ncols, p, n))
-            if mult > 1:
-                notes.append("a repeated eigenvalue: a larger family may be present")
+                    ratios.append(_lift(W, keep, ncols, p, n, basis))
+            if dim > 1:
+                notes.append("an eigenspace of dimension > 1: the pairs in it are not "
+                             "separated")
     return TwoPointSearch(ratios, ncols, len(graph), [len(K) for K in kernels], union, len(T),
-                          candidates, orbits, time.perf_counter() - t0, notes)
+                          candidates, orbits, time.perf_counter() - t0, notes, basis,
+                          eigenspaces)
 
 
-def _lift(W, keep, ncols, p, n) -> TwoPointRatio:
+def _lift(W, keep, ncols, p, n, basis="bilinear") -> TwoPointRatio:
     """The echelon pair over F_p as exact rationals: first row over second, so the
     ratio is the first row's value in units of the second."""
     rows = []
@@ -305,7 +346,7 @@ def _lift(W, keep, ncols, p, n) -> TwoPointRatio:
                 f = rational_reconstruction(v, p)
                 full[j] = flint.fmpq(f.numerator, f.denominator)
         rows.append(tuple(full))
-    return TwoPointRatio(rows[0], rows[1], n)
+    return TwoPointRatio(rows[0], rows[1], n, basis)
 
 
 def verify(phi: RationalMap, ratio: TwoPointRatio, points: Sequence) -> int:
