@@ -237,6 +237,11 @@ class TwoPointSearch:
     basis: str = "bilinear"
     #: per eigenvalue in F_p of the separating map: (algebraic, geometric) multiplicity
     eigenspaces: list = field(default_factory=list)
+    #: when the pair space does not split: dim of T cap K_1 cap .. cap K_r, r = 1, 2, ..
+    #: (a family of dimension w >= 3 forces dim >= w - r), and the dimension of the
+    #: family through each element of the last nonzero one (1: no family there)
+    meets: list = field(default_factory=list)
+    families: list = field(default_factory=list)
 
     @property
     def complete(self) -> bool:
@@ -263,8 +268,8 @@ def search(phi: RationalMap, orbits: int = 8, seed: int = 0, p: int = PRIME,
     def point():
         return [rng.randrange(p) for _ in range(n)]
 
-    graph = _echelon(_null([_values(x, fp(x), p, basis) for x in (point() for _ in range(ncols + 10))],
-                           ncols, p), p)
+    graph = _echelon(_null([_values(x, fp(x), p, basis)
+                            for x in (point() for _ in range(ncols + 10))], ncols, p), p)
     # coordinates modulo the graph relations: drop their pivot columns
     gpiv = _pivots(graph)
     keep = [j for j in range(ncols) if j not in gpiv]
@@ -290,10 +295,28 @@ def search(phi: RationalMap, orbits: int = 8, seed: int = 0, p: int = PRIME,
         complements += _null(build[i] + build[j], m, p)
     T = _echelon(_null(complements, m, p), p)
     S = [_echelon(_intersect(K, T, m, p), p) for K in build]
-    notes, ratios, candidates, eigenspaces = [], [], 0, []
+    notes, ratios, candidates, eigenspaces, meets, families = [], [], 0, [], [], []
     if not T or len(S[0]) + len(S[1]) != len(T) or _intersect(S[0], S[1], m, p):
         notes.append("orbit kernels do not split the pair space: families larger than "
                      "pairs are not separated by this search")
+        # a family W of dimension w meets K_1 cap .. cap K_r in dimension w - r: the
+        # last nonzero intersection holds one element of each largest family, which the
+        # linear family solve (any element of W is a denominator) completes
+        I = T
+        for K in kernels:
+            nxt = _echelon(_intersect(I, K, m, p), p)
+            meets.append(len(nxt))
+            if not nxt:
+                break
+            I = nxt
+        for v in I if len(meets) > 1 else []:
+            full = [0] * ncols
+            for j, c in zip(keep, v):
+                full[j] = c
+            fam = family(phi, Residues(tuple(full)), basis, seed=seed + 1, p=p)
+            families.append(fam.dimension)
+            if fam.dimension > 2:
+                ratios += fam.ratios()
     else:
         k = len(S[0])
         C12 = _solve(T, S[0] + S[1], p).inv()  # T-coordinates -> (S1 | S2) coordinates
@@ -332,7 +355,7 @@ def search(phi: RationalMap, orbits: int = 8, seed: int = 0, p: int = PRIME,
                              "separated")
     return TwoPointSearch(ratios, ncols, len(graph), [len(K) for K in kernels], union, len(T),
                           candidates, orbits, time.perf_counter() - t0, notes, basis,
-                          eigenspaces)
+                          eigenspaces, meets, families)
 
 
 def _lift(W, keep, ncols, p, n, basis="bilinear") -> TwoPointRatio:
@@ -377,3 +400,95 @@ def independent_count(phi: RationalMap, ratios: Sequence[TwoPointRatio], x: Sequ
         rows.append([(a.derivative(k)(*q) * bv - av * b.derivative(k)(*q)) / bv**2
                      for k in range(phi.dim)])
     return flint.fmpq_mat(rows).rank()
+
+
+@dataclass(frozen=True)
+class Residues:
+    """Coefficients known mod p only (a vector found on orbits over F_p)."""
+
+    residues: tuple
+
+    def __len__(self) -> int:
+        return len(self.residues)
+
+
+@dataclass(frozen=True)
+class TwoPointFamily:
+    """All ``N`` of ``basis`` with ``N / D`` conserved, for one denominator ``D``:
+    ``members`` (exact, lifted) span them modulo the graph relations, ``D`` among them,
+    so ``dimension - 1`` ratios ``N_k / D`` are independent. ``dimension`` is the exact
+    rank count over F_p."""
+
+    denominator: tuple | None  # None: given mod p and alone in its family
+    members: list  # coefficient tuples (fmpq) over the exponents of ``basis``
+    dimension: int
+    graph_relations: int
+    conditions: int  # pairs of consecutive points the space was cut down by
+    basis: str
+    dim: int
+    seconds: float
+
+    def ratios(self) -> list:
+        """``N_k / D`` for the members not proportional to ``D``."""
+        d = list(self.denominator)
+        return [TwoPointRatio(m, self.denominator, self.dim, self.basis) for m in self.members
+                if flint.fmpq_mat([list(m), d]).rank() == 2]
+
+
+def family(phi: RationalMap, denominator: Sequence, basis: str = "bilinear",
+           orbits: int = 6, seed: int = 1, p: int = PRIME) -> TwoPointFamily:
+    """The space of ``N`` with ``N / D`` conserved, ``D`` given (exact coefficients over
+    ``basis``): ``N(z_n) D(z_{n+1}) = N(z_{n+1}) D(z_n)`` along orbits over F_p is
+    linear in ``N`` once ``D`` is fixed. Solved exactly mod p, modulo the graph
+    relations, then lifted by rational reconstruction (check over Q with ``verify``)."""
+    t0 = time.perf_counter()
+    n = phi.dim
+    exps = exponents_of(basis, n)
+    ncols = len(exps)
+    if len(denominator) != ncols:
+        raise ValueError(f"denominator: {len(denominator)} coefficients for a basis of {ncols}")
+    fp = _ModularMap(phi, p)
+    rng = random.Random(seed)
+
+    def point():
+        return [rng.randrange(p) for _ in range(n)]
+
+    def reduce(q):
+        q = poly.rational(q)
+        return int(q.p) * pow(int(q.q), -1, p) % p
+
+    # a denominator known only mod p (an element of the family found on orbits) serves too
+    dvec = denominator.residues if isinstance(denominator, Residues) else [
+        reduce(c) for c in denominator]
+    graph = _echelon(_null([_values(x, fp(x), p, basis) for x in
+                            (point() for _ in range(ncols + 10))], ncols, p), p)
+    rows = []
+    steps = ncols // orbits + 10
+    for _ in range(orbits):
+        o = fp.orbit(point(), steps + 1)
+        vals = [_values(o[k], o[k + 1], p, basis) for k in range(steps)]
+        dv = [sum(a * b for a, b in zip(v, dvec)) % p for v in vals]
+        rows += [[(a * dv[k + 1] - b * dv[k]) % p for a, b in zip(vals[k], vals[k + 1])]
+                 for k in range(steps - 1)]
+    space = _echelon(_null(rows, ncols, p), p)
+    gpiv = set(_pivots(graph))
+    # a complement of the graph relations: the rref rows whose pivots the graph misses
+    full = _echelon(graph + space, p)
+    members = [row for row in full if _pivots([row])[0] not in gpiv]
+    lifted = []
+    if isinstance(denominator, Residues) and len(members) == 1:
+        # only D itself, an element known mod p: nothing over Q to lift
+        return TwoPointFamily(None, [], 1, len(graph), len(rows), basis, n,
+                              time.perf_counter() - t0)
+    for row in members:
+        out = []
+        for v in row:
+            f = rational_reconstruction(v, p)
+            out.append(flint.fmpq(f.numerator, f.denominator))
+        lifted.append(tuple(out))
+    if isinstance(denominator, Residues):  # the lifted member with D's leading pivot
+        lead = _pivots([dvec])[0]
+        denominator = next(m for m, row in zip(lifted, members) if row[lead])
+    return TwoPointFamily(tuple(poly.rational(c) for c in denominator), lifted,
+                          len(space) - len(graph), len(graph), len(rows), basis, n,
+                          time.perf_counter() - t0)

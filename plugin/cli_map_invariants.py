@@ -162,6 +162,8 @@ def two_point_lines(system: str, map_name: str, eps: Fraction, steps: int = 2000
              f"  two-point conserved ratios N(x, x~)/D(x, x~) of bidegree <= (1, 1): "
              f"{len(found.ratios)} ({rank} functionally independent), each exact at {len(pts)} "
              f"rational points; {time.perf_counter() - t0:.2f} s"]
+    lines.append("    every conserved bilinear ratio is listed (exact over F_p): "
+                 f"{'yes' if found.complete else 'not established'}")
     lines.extend(f"    note: {n}" for n in dict.fromkeys(found.notes))
     for k, r in enumerate(found.ratios, 1):
         num, den = r.polynomials(names)

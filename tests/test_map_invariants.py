@@ -390,3 +390,86 @@ def test_cli_bad_input(tmp_path, capsys, argv, flag):
 def test_parse_accepts_decimal_eps():
     assert cli_map_invariants.parse("clebsch", "kahan-x", "0", "0.05")[3] == poly.to_fraction(
         poly.rational("1/20"))
+
+
+# -- families N_k / D with one denominator, and the quadratic basis -------------------
+
+
+def _coefficients(p, exps, dim):
+    """A polynomial in the state as coefficients over two-point exponents (x part)."""
+    return [p.coefficient(p.monoms().index(m[:dim])) if sum(m[dim:]) == 0
+            and m[:dim] in p.monoms() else 0 for m in exps]
+
+
+def test_family_solve_recovers_the_euler_darboux_family():
+    """Given D = D1 of the paper (sec. 5.1), the N with N / D conserved are found
+    linearly over F_p in the quadratic basis: they contain the paper's D2, D3, D4
+    (closed forms), the ratios hold exactly over Q at 20 rational points, are conserved
+    on a fresh float orbit to 1e-11, and two of them are functionally independent."""
+    top = EulerTop(("1", "2", "4"))
+    phi = maps.kahan(top.exact_X, EPS)
+    x1, x2, x3 = phi.ring.gens()
+    D = paper_D(x1, x2, x3, *exact_b(top), EPS)
+    exps = two_point.quadratic_exponents(3)
+    fam = two_point.family(phi, _coefficients(D[0], exps, 3), "quadratic")
+    members = [list(m) for m in fam.members]
+    M = darboux.flint.fmpq_mat(members)
+    for k in (1, 2, 3):
+        assert darboux.flint.fmpq_mat([*members, _coefficients(D[k], exps, 3)]).rank() == \
+            M.rank(), f"D{k + 1}"
+    ratios = fam.ratios()
+    pts = orbits.sample_points(3, 20, seed=17)
+    for r in ratios:
+        assert two_point.verify(phi, r, pts) == 20
+    orbit = orbits.map_orbits(phi, np.array([0.4, -0.9, 0.6]), 800)
+    for r in ratios:
+        f = r.evaluate(orbit[:-1], orbit[1:])
+        assert np.max(np.abs(f - f[0]) / np.abs(f[0])) < 1e-11
+    assert two_point.independent_count(phi, ratios, pts[0]) == 2
+
+
+def test_bilinear_search_of_phi_x_is_complete_and_families_are_pairs():
+    """Exact counts over F_p (recorded findings): for phi_X the bilinear pair space
+    splits and every eigenvalue has a one-dimensional eigenspace, so the two pairs are
+    all conserved bilinear ratios; through each found denominator the family solve gives
+    only its pair, in the bilinear and in the quadratic basis (total degree 2 in
+    (x, x~)). phi_Y has a two-dimensional eigenspace: its search is not complete."""
+    c = ClebschSystem()
+    phi = maps.kahan(c.exact_X, EPS)
+    found = two_point.search(phi)
+    assert found.complete and len(found.ratios) == 2
+    assert not two_point.search(maps.kahan(c.exact_Y, EPS)).complete
+    nq = len(two_point.quadratic_exponents(6))
+    for r in found.ratios:
+        for basis in ("bilinear", "quadratic"):
+            d = list(r.denominator) + [0] * (len(two_point.exponents_of(basis, 6))
+                                             - len(r.denominator))
+            fam = two_point.family(phi, d, basis)
+            assert fam.dimension == 2 and fam.graph_relations == 6
+            assert fam.conditions > len(d)
+    assert nq == 91
+
+
+def test_family_rejects_a_wrong_length_denominator():
+    phi = maps.kahan(EulerTop().exact_X, EPS)
+    with pytest.raises(ValueError, match="denominator"):
+        two_point.family(phi, [1, 2, 3])
+    with pytest.raises(ValueError, match="basis"):
+        two_point.search(phi, basis="cubic")
+
+
+def test_quadratic_basis_has_no_family_beyond_pairs_for_phi_x():
+    """Recorded exact counts over F_p: in total degree 2 of (x, x~) the pair space of
+    phi_X does not split, T cap K_1 cap K_2 is a line and the family through it is that
+    line alone, so no three or more ratios share a denominator there. The Euler top's
+    bilinear ratios, by contrast, come as a three-dimensional family, which the search
+    now completes (checked exactly over Q)."""
+    found = two_point.search(maps.kahan(ClebschSystem().exact_X, EPS), basis="quadratic")
+    assert found.meets == [20, 1, 0] and found.families == [1] and not found.complete
+    phi = maps.kahan(EulerTop(("1", "2", "4")).exact_X, EPS)
+    euler = two_point.search(phi)
+    assert euler.families == [3] and len(euler.ratios) == 2
+    pts = orbits.sample_points(3, 20, seed=23)
+    for r in euler.ratios:
+        assert two_point.verify(phi, r, pts) == 20
+    assert two_point.independent_count(phi, euler.ratios, pts[0]) == 2
