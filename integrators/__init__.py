@@ -6,9 +6,9 @@
 (:data:`SPECS`): a kind, the field it discretises, and for the splittings the
 composition (``tables.COMPOSITIONS``) of the symmetric basic step. The default path
 runs the native loops of ``integrators._native``; ``backend="numpy"`` runs the
-reference of ``integrators.reference``. ``integrate`` runs a coupled body (a full mass
-matrix: the splittings need the diagonal energy) on the reference; ``integrate_rigid``
-runs it natively on ``backend="auto"``.
+reference of ``integrators.reference``. A coupled body (a full mass matrix) runs
+kahan, midpoint and rk4 natively in both ``integrate`` and ``integrate_rigid`` (the
+loops take the 36 entries of ``K = G^-1``); the splittings need the diagonal energy.
 """
 
 from __future__ import annotations
@@ -124,20 +124,14 @@ def _check_system(system, spec: MethodSpec, method: str):
 
 
 def _coupled(system) -> bool:
-    """A body with a full mass matrix: only the numpy reference of the one-step methods
-    applies (the native loops and the splittings need the diagonal energy)."""
+    """A body with a full mass matrix: only the one-step methods apply (the splittings
+    need the diagonal energy); the native loops take its full ``K``."""
     return isinstance(system, KirchhoffBody) and system.coupled
 
 
-def _check_backend(backend, system, coupled_native=False):
-    """``coupled_native``: the caller has native loops for a body with a full mass matrix
-    (``integrate_rigid`` does, ``integrate`` does not yet)."""
+def _check_backend(backend):
     if backend not in ("auto", "native", "numpy"):
         raise ValueError(f"backend: expected 'auto', 'native' or 'numpy', got {backend!r}")
-    if backend == "native" and _coupled(system) and not coupled_native:
-        raise ValueError("backend: the native loops of integrate need a diagonal kinetic "
-                         "energy; a body with a full mass matrix runs on 'numpy' (or 'auto'), "
-                         "and natively in integrate_rigid")
 
 
 def _threads(batch: int, threads: int | None) -> int:
@@ -162,7 +156,7 @@ def integrate(system, x0, h, steps, method, record_every=1, *, backend="auto", t
     _check_system(system, spec, method)
     h, steps, every = _check_run(h, steps, record_every)
     x = _check_state(x0, system.dim)
-    _check_backend(backend, system)
+    _check_backend(backend)
     if isinstance(system, KirchhoffBody) and spec.kind == "p2":
         nf = _normal_form(system)  # z = sign (s p, M) follows the paper's X(+-a)
         z = integrate(nf.system, nf.to_paper(x), h, steps, method, every, backend=backend,
@@ -180,7 +174,7 @@ def integrate(system, x0, h, steps, method, record_every=1, *, backend="auto", t
         out = np.array([[[float(v) for v in s] for s in ref.taylor_reference(terms, xi, times)]
                         for xi in xb]).transpose(1, 0, 2).reshape(nrec, len(xb), system.dim)
     else:
-        native = _native is not None and backend != "numpy" and not _coupled(system)
+        native = _native is not None and backend != "numpy"
         if backend == "native" and _native is None:
             raise ValueError("backend: the native module integrators._native is not built")
         if native or spec.kind in ("splitting", "p2"):
@@ -224,9 +218,8 @@ def _run_six(system, spec, xb, h, steps, every, native, threads):
         else:
             out = _loop(lambda x, hh: ref.sequence_step(pieces, seq, x, hh), x6, h, steps, every)
     else:
-        form = structure.kirchhoff_form(system, spec.field)
-        out = _native.kirchhoff_run(_native_kind(spec), x6, form.packed, h, steps, every,
-                                    threads)
+        out = _native.kirchhoff_run(_native_kind(spec), x6, _native_coeffs(system, spec),
+                                    h, steps, every, threads)
     return out[..., 3:] if embedded else out
 
 
@@ -355,11 +348,11 @@ def integrate_rigid(body, x0, R0, r0, h, steps, method, record_every=1, forces=(
         raise ValueError(f"x0: expected shape (6,) for one body, got {x.shape}")
     R, r = _check_pose(R0, r0)
     F = _check_forces(forces)
-    _check_backend(backend, body, coupled_native=True)
+    _check_backend(backend)
     native = _native is not None and backend != "numpy"
     if body.coupled:
-        if native:  # K = G^-1 read off the exact twist dH (linear: its columns at e_j)
-            K = np.ascontiguousarray(body.velocity(np.eye(6)).T)
+        if native:
+            K = _native_coeffs(body, spec)
             return _native.cayley_run(_native_kind(spec), x, R, r, K, F, h, steps, every)
         # the numpy reference of the one-step method, twist from dH
         return _rigid_cayley(_reference_step(spec, body.X, body.DX, 6), body.velocity,
@@ -446,6 +439,14 @@ def _rigid_cayley(advance, velocity, x, R, r, F, h, steps, every):
         if s % every == 0:
             xs[s // every], Rs[s // every], rs[s // every] = x, R, r
     return xs, Rs, rs
+
+
+def _native_coeffs(system, spec: MethodSpec) -> np.ndarray:
+    """The coefficients of the native field: (A, B, sign), or for a coupled body the 36
+    entries of K = G^-1, read off the exact twist dH (linear: its columns at e_j)."""
+    if _coupled(system):
+        return np.ascontiguousarray(system.velocity(np.eye(6)).T)
+    return structure.kirchhoff_form(system, spec.field).packed
 
 
 def _native_kind(spec: MethodSpec) -> int:

@@ -56,6 +56,29 @@ def methods() -> tuple[str, ...]:
     return (*FORCE_METHODS, BUILTIN, *_drive_methods())
 
 
+class _Chunks:
+    """Runs of about ``size`` steps, each a multiple of ``every`` (but the last), counting
+    the steps done and calling ``progress(done, total)`` at most every ``_CHUNK_S`` and at
+    the end. A chunk counts as done when the loop asks for the next one, so an interrupt
+    inside a chunk leaves it out."""
+
+    def __init__(self, total, every, progress, size=2000):
+        self.total, self.progress = total, progress
+        self.size = max(every, size // every * every)
+        self.done = 0
+
+    def __iter__(self):
+        last = time.perf_counter()
+        while self.done < self.total:
+            n = min(self.size, self.total - self.done)
+            yield n
+            self.done += n
+            now = time.perf_counter()
+            if self.progress and (now - last >= _CHUNK_S or self.done == self.total):
+                self.progress(self.done, self.total)
+                last = now
+
+
 @dataclass
 class BodyTrack:
     semi_axes: np.ndarray
@@ -306,37 +329,23 @@ class Simulation:
             steps_per_s=done / wall if wall > 0 else float("inf"), interrupted=interrupted,
             times=times, bodies=tracks, integrals=integrals)
 
-    @staticmethod
-    def _chunks(total, every, size=2000):
-        """``(start, n)``: runs of about ``size`` steps; every start is a multiple of
-        ``every``."""
-        size = max(every, size // every * every)
-        done = 0
-        while done < total:
-            n = min(size, total - done)
-            yield done, n
-            done += n
-
     def _run_mujoco(self, total, every, progress):
         m, d = self.model, self.data
         state = np.empty(mujoco.mj_stateSize(m, _STATE))
         mujoco.mj_getState(m, d, state, _STATE)
         nq = m.nq
         rows = [state[None].copy()]
-        done, interrupted, last = 0, False, time.perf_counter()
+        chunks, interrupted = _Chunks(total, every, progress), False
         try:
-            for _, n in self._chunks(total, every):
+            for n in chunks:
                 out = rollout.rollout(m, d, state[None], nstep=n)[0][0]
                 # out[j] is the state after step j + 1 of the chunk: keep the multiples of
                 # every (each chunk starts at one)
                 rows.append(out[every - 1::every])
                 state = out[-1].copy()
-                done += n
-                if progress and (time.perf_counter() - last >= _CHUNK_S or done == total):
-                    progress(done, total)
-                    last = time.perf_counter()
         except KeyboardInterrupt:
             interrupted = True
+        done = chunks.done
         mujoco.mj_setState(m, d, state, _STATE)
         mujoco.mj_forward(m, d)
         states = np.concatenate(rows)
@@ -352,9 +361,9 @@ class Simulation:
                                              self.data.qvel[None, fb.dof:fb.dof + 6])
             starts.append((x[0], R[0], c[0]))
         tracks = [([s[0][None]], [s[1][None]], [s[2][None]]) for s in starts]
-        done, interrupted, last = 0, False, time.perf_counter()
+        chunks, interrupted = _Chunks(total, every, progress), False
         try:
-            for _, n in self._chunks(total, every):
+            for n in chunks:
                 for k, (_, body, forces) in enumerate(self._drive):
                     x, R, c = self._integrate_rigid(body, *starts[k], self.dt, n, self.method,
                                                     record_every=every, forces=forces)
@@ -367,12 +376,9 @@ class Simulation:
                                                         forces=forces)
                         end = (x[-1], R[-1], c[-1])
                     starts[k] = end
-                done += n
-                if progress and (time.perf_counter() - last >= _CHUNK_S or done == total):
-                    progress(done, total)
-                    last = time.perf_counter()
         except KeyboardInterrupt:
             interrupted = True
+        done = chunks.done
         poses = [tuple(np.concatenate(lst) for lst in t) for t in tracks]
         n = min(len(p[0]) for p in poses)  # an interrupt may leave bodies a chunk apart
         if interrupted:

@@ -141,7 +141,7 @@ def test_rigid_bad_input_names_the_argument(kwargs, name):
 
 
 # -- a coupled body: full 6x6 mass matrix (centre of mass off the reference point, turned
-# -- inertia), stepped by the numpy reference ------------------------------------------
+# -- inertia) ---------------------------------------------------------------------------
 
 
 def coupled_matrix(m=1.5, c=(0.05, -0.03, -0.1)):
@@ -218,8 +218,25 @@ def test_splittings_refuse_a_coupled_body(method):
         integrate_rigid(COUPLED, X0, R0, r0, 0.01, 3, method)
     with pytest.raises(ValueError, match=f"^method: '{method}' needs a diagonal kinetic energy"):
         integrators.integrate(COUPLED, X0, 0.01, 3, method)
-    with pytest.raises(ValueError, match="^backend: the native loops of integrate need"):
-        integrators.integrate(COUPLED, X0, 0.01, 3, "midpoint", backend="native")
+
+
+@pytest.mark.parametrize("method", ["kahan", "midpoint", "rk4"])
+def test_integrate_runs_a_coupled_body_natively_as_the_reference(method):
+    """The native loop on the 36 entries of K against the numpy reference on the exact
+    polynomials: one step to round-off, 1000 steps to 1e-10; one state and a batch."""
+    rng = np.random.default_rng(7)
+    batch = X0 + 0.3 * rng.standard_normal((8, 6))
+    for x0 in (X0, batch):
+        for steps, every, tol in ((1, 1, 1e-13), (1000, 100, 1e-10)):
+            want = integrators.integrate(COUPLED, x0, 0.01, steps, method, every,
+                                         backend="numpy")
+            for threads in (None, 2):
+                got = integrators.integrate(COUPLED, x0, 0.01, steps, method, every,
+                                            backend="native", threads=threads)
+                assert got.shape == want.shape
+                assert np.max(np.abs(got - want)) <= tol * np.max(np.abs(want)), (x0, steps)
+            auto = integrators.integrate(COUPLED, x0, 0.01, steps, method, every)
+            np.testing.assert_array_equal(auto, got)
 
 
 def test_coupled_body_runs_natively_with_its_pose():

@@ -529,13 +529,9 @@ void raise_failure(const Failure& f, double h) {
                               "; use a smaller |h|");
 }
 
-Array kirchhoff_run(int method, const Array& x0, const Array& coeffs, double h, long steps,
-                    long every, int threads) {
-  check_state(x0);
-  if (coeffs.size() != 7) throw std::invalid_argument("coeffs: expected (A1..A3, B1..B3, sign)");
-  if (method < 0 || method > 2) throw std::invalid_argument("method: unknown native method");
-  const double* c = coeffs.data();
-  const Kirchhoff K{{c[0], c[1], c[2]}, {c[3], c[4], c[5]}, c[6]};
+template <class Field>
+Array field_run(const Field& K, int method, const Array& x0, double h, long steps, long every,
+                int threads) {
   const long batch = x0.shape(0), nrec = 1 + steps / every;
   Array out({nrec, batch, 6L});
   const double* in = x0.data();
@@ -553,6 +549,22 @@ Array kirchhoff_run(int method, const Array& x0, const Array& coeffs, double h, 
   }
   raise_failure(f, h);
   return out;
+}
+
+// coeffs: (A1..A3, B1..B3, sign) of a diagonal body, or the 36 entries of K (row-major)
+Array kirchhoff_run(int method, const Array& x0, const Array& coeffs, double h, long steps,
+                    long every, int threads) {
+  check_state(x0);
+  if (method < 0 || method > 2) throw std::invalid_argument("method: unknown native method");
+  const double* c = coeffs.data();
+  if (coeffs.size() == 7)
+    return field_run(Kirchhoff{{c[0], c[1], c[2]}, {c[3], c[4], c[5]}, c[6]}, method, x0, h,
+                     steps, every, threads);
+  if (coeffs.size() != 36)
+    throw std::invalid_argument("coeffs: expected (A1..A3, B1..B3, sign) or the 36 entries of K");
+  General G;
+  for (int i = 0; i < 36; ++i) G.K[i / 6][i % 6] = c[i];
+  return field_run(G, method, x0, h, steps, every, threads);
 }
 
 Array pieces_run(const Array& x0, const Array& blocks, const py::array_t<int>& seq_k,
@@ -863,7 +875,8 @@ PYBIND11_MODULE(_native, m) {
   m.attr("RK4") = int(RK4);
   m.def("kirchhoff_run", &kirchhoff_run, py::arg("method"), py::arg("x0"), py::arg("coeffs"),
         py::arg("h"), py::arg("steps"), py::arg("every"), py::arg("threads"),
-        "Kahan / midpoint / RK4 on sign * Kirchhoff(A, B) for a batch (batch, 6)");
+        "Kahan / midpoint / RK4 on sign * Kirchhoff(A, B) (7 coeffs) or the general field of K "
+        "(36) for a batch (batch, 6)");
   m.def("pieces_run", &pieces_run, py::arg("x0"), py::arg("blocks"), py::arg("seq_k"),
         py::arg("seq_w"), py::arg("h"), py::arg("steps"), py::arg("every"), py::arg("threads"),
         "a splitting: a sequence of exact piece flows, for a batch (batch, 6)");
