@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from plugin import recording
 from plugin.output import check_writable, write_json
 from plugin.progress import Progress, summary_table
@@ -31,8 +33,9 @@ def add_run_arguments(p, method: bool = True) -> None:
     p.add_argument("--model", default=DEFAULT_MODEL, metavar="NAME_OR_PATH",
                    help=f"a ready model's name or an MJCF path (default {DEFAULT_MODEL})")
     if method:
-        p.add_argument("--method", default=DEFAULT_METHOD, metavar="METHOD",
-                       help=f"one of {', '.join(methods())} (default {DEFAULT_METHOD})")
+        p.add_argument("--method", default=None, metavar="METHOD",
+                       help=f"one of {', '.join(methods())} (default {DEFAULT_METHOD}; "
+                            "midpoint for a body with a full mass matrix)")
     p.add_argument("--dt", type=float, default=DEFAULT_DT, help=f"step (default {DEFAULT_DT})")
     p.add_argument("--duration", type=float, default=DEFAULT_DURATION,
                    help=f"simulated time (default {DEFAULT_DURATION:g})")
@@ -58,14 +61,30 @@ def register(sub):
     p.set_defaults(func=run)
 
 
+def _simulation(model, method, dt, qvel):
+    """The simulation; with no ``--method``, the default splitting, or midpoint (said on
+    stderr) for a model whose bodies have a full mass matrix, which no splitting drives."""
+    from plugin.simulation import COUPLED_DEFAULT, NeedsDiagonalEnergy, Simulation
+
+    if method is not None:
+        return Simulation(model, method, dt, qvel=qvel)
+    try:
+        return Simulation(model, DEFAULT_METHOD, dt, qvel=qvel)
+    except NeedsDiagonalEnergy:
+        print(f"clebsch simulate: {model}: a body has a full mass matrix, which "
+              f"{DEFAULT_METHOD} cannot drive; using --method {COUPLED_DEFAULT}",
+              file=sys.stderr)
+        return Simulation(model, COUPLED_DEFAULT, dt, qvel=qvel)
+
+
 def run(args) -> int:
-    from plugin.simulation import Simulation
 
     if args.json:
         check_writable(args.json, "--json")
     qvel = parse_qvel(args.qvel)
+    sim = _simulation(args.model, args.method, args.dt, qvel)
+    args.method = sim.method
     rrd = recording.prepare(args, args.model, args.method)
-    sim = Simulation(args.model, args.method, args.dt, qvel=qvel)
     if not args.duration > 0:  # checked by run() too; before the progress line starts
         raise ValueError(f"--duration: expected a positive number, got {args.duration!r}")
     record_every = getattr(args, "record_every", 1)

@@ -40,6 +40,12 @@ FORCE_METHODS = {
     "mujoco-rk4": mujoco.mjtIntegrator.mjINT_RK4,
 }
 BUILTIN = "mujoco-builtin"
+#: the drive-mode method for bodies with a full mass matrix when none is asked for
+COUPLED_DEFAULT = "midpoint"
+
+
+class NeedsDiagonalEnergy(ValueError):
+    """A splitting asked to drive a body whose mass matrix is not diagonal."""
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CHUNK_S = 0.1  # progress and interrupts are looked at about this often
 
@@ -243,7 +249,7 @@ class Simulation:
                     d = np.linalg.norm(fb.com)
                     why = (f"its centre of mass {d:.3g} m from the ellipsoid's centre" if d > 0
                            else "its principal axes turned from the ellipsoid's")
-                    raise ValueError(
+                    raise NeedsDiagonalEnergy(
                         f"--method: {self.method} needs a diagonal mass matrix of body and fluid "
                         f"(its exact sub-flows are rotations about the ellipsoid's axes), but "
                         f"body {fb.name!r} has {why}: use kahan, midpoint, rk4 or a mujoco-* "

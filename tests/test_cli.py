@@ -297,3 +297,18 @@ def test_values_with_a_leading_minus_reach_their_flag(tmp_path, monkeypatch, cap
     assert cli.main(["map-invariants", "--eps", "-1/3"]) == 2
     err = capsys.readouterr().err
     assert "--eps" in err and "'-1/3'" in err, err
+
+
+def test_simulate_picks_midpoint_for_a_full_mass_matrix_unless_told(tmp_path, monkeypatch,
+                                                                    capsys):
+    # heavy_ellipsoid has its centre of mass off the centre: no splitting drives it
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "run.json"
+    assert cli.main(["simulate", "--model", "heavy_ellipsoid", "--duration", "0.05",
+                     "--no-rrd", "--no-progress", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["method"] == "midpoint"
+    assert "using --method midpoint" in capsys.readouterr().err
+    out.unlink()
+    assert cli.main(["simulate", "--model", "heavy_ellipsoid", "--method", "splitting4",
+                     "--no-rrd", "--no-progress", "--json", str(out)]) == 2
+    assert "diagonal mass matrix" in capsys.readouterr().err and not out.exists()
