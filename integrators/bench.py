@@ -260,6 +260,19 @@ def run(args) -> dict:
             "steppers_targets": targets}
 
 
+def _drift_rows(rows, traj: bool) -> list[str]:
+    """The header and one line per run: method, h, wall time[, trajectory error], drifts."""
+    names = ("f1", "f2", "f3", "f4")
+    head = f"  {'method':<15}{'h':>6}{'wall_s':>10}" + (f"{'traj_err':>10}" if traj else "")
+    lines = [head + "".join(f"{k:>10}" for k in names)]
+    for r in rows:
+        line = f"  {r['method']:<15}{r['h']:>6g}{r['wall_s']:>10.2e}"
+        if traj:
+            line += f"{r['traj_err']:>10.1e}"
+        lines.append(line + "".join(f"{r['drift'][k]:>10.1e}" for k in names))
+    return lines
+
+
 def _front(t) -> str:
     front = t.get("pareto_front", [])
     names = ", ".join(f"{p['method']}@{p['h']:g}" for p in front)
@@ -296,21 +309,13 @@ def table(result) -> str:
     t = result.get("steppers_targets", {})
     lines.append(f"work-precision (Clebsch system, T = {t.get('T', 0):g}; error against the "
                  "mpmath reference; max relative drift)")
-    lines.append(f"  {'method':<15}{'h':>6}{'wall_s':>10}{'traj_err':>10}"
-                 + "".join(f"{k:>10}" for k in ("f1", "f2", "f3", "f4")))
-    for r in result["work_precision"]:
-        lines.append(f"  {r['method']:<15}{r['h']:>6g}{r['wall_s']:>10.2e}{r['traj_err']:>10.1e}"
-                     + "".join(f"{r['drift'][k]:>10.1e}" for k in ("f1", "f2", "f3", "f4")))
+    lines += _drift_rows(result["work_precision"], traj=True)
     lines += _ratio(t)
     lines.append(_front(t))
     for span in t.get("long_spans", []):
         lines.append(f"long span T = {span['T']:g} (Clebsch system; max relative drift, "
                      "one run each)")
-        lines.append(f"  {'method':<15}{'h':>6}{'wall_s':>10}"
-                     + "".join(f"{k:>10}" for k in ("f1", "f2", "f3", "f4")))
-        for r in span["rows"]:
-            lines.append(f"  {r['method']:<15}{r['h']:>6g}{r['wall_s']:>10.2e}"
-                         + "".join(f"{r['drift'][k]:>10.1e}" for k in ("f1", "f2", "f3", "f4")))
+        lines += _drift_rows(span["rows"], traj=False)
         lines += _ratio(span)
         lines.append(_front(span))
     rows = t.get("order4_compositions")

@@ -86,14 +86,7 @@ def test_native_lift_matches_reference(method, forces):
 def full_equations(t, y, forces, body=BODY):
     """Kirchhoff's equations with the pose, written here independently:
     dp/dt = p x w + R^T F, dM/dt = M x w + p x v + c x R^T F, dR/dt = R [w]x, dr/dt = R v."""
-    p, M, R = y[:3], y[3:6], y[6:15].reshape(3, 3)
-    w, v = M / body.J, p / body.m
-    dp, dM = np.cross(p, w), np.cross(M, w) + np.cross(p, v)
-    for F, c in forces:
-        Fb = R.T @ F
-        dp, dM = dp + Fb, dM + np.cross(c, Fb)
-    W = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-    return np.concatenate([dp, dM, (R @ W).ravel(), R @ v])
+    return full_equations_matrix(t, y, forces, np.diag([*body.m, *body.J]))
 
 
 CLEBSCH_BODY = KirchhoffBody.from_normal_form([1 / 0.5, 1 / 0.8, 1 / 1.3], mu=-0.2, lam=0.6)
