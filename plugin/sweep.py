@@ -24,8 +24,9 @@ velocities drawn uniformly from ``[-scale, scale]`` per component from ``seed``.
 ``record_every``: the sampling of the integrals whose worst drift is reported.
 
 A cell is identified by a stable hash of what it computes (model as written in the
-spec, method, dt, duration, initial ``qvel``, ``record_every``), so a results file
-can be resumed by any later run of a spec that contains the same cells.
+spec and, for a model file, the SHA-256 of its contents; method, dt, duration, initial
+``qvel``, ``record_every``), so a results file can be resumed by any later run of a spec
+that contains the same cells, and an edited model file is run again.
 
 Rows go to a JSON Lines file as chunks of cells finish, one flushed line per cell;
 the file is only ever appended to, so a sweep stopped at any point keeps what it did.
@@ -55,7 +56,8 @@ SPEC_KEYS = ("name", "models", "methods", "dt", "duration", "initial_states", "r
 RANDOM_KEYS = ("count", "seed", "scale")
 ELLIPSOID_KEYS = ("semi_axes", "density", "fluid_density", "clebsch", "inertia")
 #: the cell's parameters as they appear first in each row
-ROW_PARAMS = ("hash", "model", "method", "dt", "duration", "state", "qvel", "record_every")
+ROW_PARAMS = ("hash", "model", "model_sha256", "method", "dt", "duration", "state", "qvel",
+              "record_every")
 #: keys of a row that measure the machine, not the physics
 TIMING_KEYS = ("wall_s",)
 SWEEPS_DIR = Path(model_layer.__file__).resolve().parent / "sweeps"  # the ready specs
@@ -200,18 +202,36 @@ class Spec:
 
     def cells(self) -> list[dict]:
         """The grid, in spec order, one dict per distinct cell."""
-        cells, seen = [], set()
+        cells, seen, digests = [], set(), {}
         for model, method, dt, duration, (label, qvel) in itertools.product(
                 self.models, self.methods, self.dt, self.duration, self.states):
+            path = _model_path(model, self.folder)
             params = {"model": model, "method": method, "dt": dt, "duration": duration,
                       "qvel": qvel, "record_every": self.record_every}
+            if path not in digests:
+                digests[path] = _file_digest(path)
+            digest = digests[path]
+            if digest is not None:  # a file that cannot be read fails in its cell
+                params["model_sha256"] = digest
             h = cell_hash(params)
             if h in seen:
                 continue
             seen.add(h)
-            cells.append({"hash": h, **params, "state": label,
-                          "model_path": _model_path(model, self.folder)})
+            cells.append({"hash": h, **params, "model_sha256": digest, "state": label,
+                          "model_path": path})
         return cells
+
+
+def _file_digest(model_path) -> str | None:
+    """SHA-256 of a model file's bytes; ``None`` for a generated ellipsoid or a model
+    that does not resolve to a readable file."""
+    if model_path is None:
+        return None
+    from plugin.models import resolve
+    try:
+        return hashlib.sha256(resolve(model_path).read_bytes()).hexdigest()
+    except (ValueError, OSError):
+        return None
 
 
 def _model_path(model, folder: Path):

@@ -47,9 +47,11 @@ def test_grid_is_the_product_in_spec_order():
 
 
 def test_cell_hash_is_sha256_of_canonical_json():
-    # written out by hand: sorted keys, no spaces, floats by repr
+    # written out by hand: sorted keys, no spaces, floats by repr, the model file's digest
+    model_file = Path(sweep.model_layer.__file__).parent / "clebsch_ellipsoid.xml"
+    digest = hashlib.sha256(model_file.read_bytes()).hexdigest()
     text = ('{"dt":0.01,"duration":1.0,"method":"rk4","model":"clebsch_ellipsoid",'
-            '"qvel":null,"record_every":1}')
+            f'"model_sha256":"{digest}","qvel":null,"record_every":1}}')
     expected = hashlib.sha256(text.encode()).hexdigest()[:16]
     cell = sweep.parse_spec(base_spec(methods=["rk4"], dt=1e-2, duration=1)).cells()[0]
     assert cell["hash"] == expected
@@ -57,6 +59,23 @@ def test_cell_hash_is_sha256_of_canonical_json():
     again = sweep.parse_spec({"duration": [1.0], "dt": [0.010], "methods": "rk4",
                               "models": "clebsch_ellipsoid", "initial_states": ["model"]})
     assert again.cells()[0]["hash"] == expected
+
+
+def test_edited_model_file_is_a_new_cell(tmp_path):
+    model = tmp_path / "body.xml"
+    original = (Path(sweep.model_layer.__file__).parent / "clebsch_ellipsoid.xml").read_text()
+    model.write_text(original)
+    spec = base_spec(models=["body.xml"])
+    first = sweep.parse_spec(spec, folder=tmp_path).cells()[0]
+    assert first["model_sha256"] == hashlib.sha256(original.encode()).hexdigest()
+    assert sweep.parse_spec(spec, folder=tmp_path).cells()[0]["hash"] == first["hash"]
+    edited = original.replace('value="1000.0"', 'value="1025.0"')
+    assert edited != original
+    model.write_text(edited)
+    assert sweep.parse_spec(spec, folder=tmp_path).cells()[0]["hash"] != first["hash"]
+    # a model that does not resolve keeps a hash of its name alone and fails in its cell
+    missing = sweep.parse_spec(base_spec(models=["absent.xml"]), folder=tmp_path).cells()[0]
+    assert missing["model_sha256"] is None
 
 
 def test_duplicate_cells_appear_once():
