@@ -20,10 +20,17 @@ replace floating-point orbits, so every rank is exact and no tolerance is chosen
 3. The pair's reduced echelon basis is lifted to Q by rational reconstruction and
    then checked exactly over Q at rational points (``verify``): the search proposes,
    exact arithmetic decides.
+
+Primes: a prime is used only where ``phi`` reduces well (every coefficient is a unit
+mod p, so e.g. ``eps = p`` or ``eps = 1/p`` skip it). Coefficients too tall for one
+prime (an ``eps`` of large height) are combined over further primes by the Chinese
+remainder theorem, results grouped by their exact dimensions and supports, until the
+reconstruction verifies over Q (multi-modular; at most ``max_primes`` primes).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import random
@@ -41,6 +48,115 @@ from invariants.maps import RationalMap
 
 #: a Mersenne prime: exact linear algebra in one machine word
 PRIME = 2**61 - 1
+#: how many primes a search may try (skipped ones included) before it gives up
+MAX_PRIMES = 96
+#: rational points the lifted ratios are checked at before a search accepts them
+CHECK_POINTS = 6
+
+
+def primes(start: int = PRIME):
+    """``start`` (a prime), then the primes below it, descending."""
+    yield start
+    q = start - 1 if start % 2 == 0 else start - 2
+    while q > 2:
+        if flint.fmpz(q).is_prime():
+            yield q
+        q -= 2
+
+
+def good_reduction(phi: RationalMap, p: int) -> bool:
+    """Every coefficient of the numerators and the denominator of ``phi`` is a unit
+    mod p: the map mod p has the same monomials (an ``eps`` or a denominator that
+    vanishes mod p makes the prime unlucky)."""
+    for f in (*phi.numerators, phi.denominator):
+        for c in f.coeffs():
+            c = poly.rational(c)
+            if int(c.p) % p == 0 or int(c.q) % p == 0:
+                return False
+    return True
+
+
+class UnluckyPrime(ArithmeticError):
+    """The computation mod p degenerated (a pivot or an inverse vanished mod p)."""
+
+
+def _crt(residues: list, modulus: int, new: list, p: int) -> list:
+    """Entries ``x`` with ``x = residues mod modulus`` and ``x = new mod p``."""
+    inv = pow(modulus, -1, p)
+    return [a + modulus * ((b - a) * inv % p) for a, b in zip(residues, new)]
+
+
+def _check_points(dim: int, count: int, seed: int) -> list:
+    rng = random.Random(seed)
+    return [[flint.fmpq(rng.choice([-1, 1]) * rng.randint(1, 7), rng.randint(1, 5))
+             for _ in range(dim)] for _ in range(count)]
+
+
+def _conserved(phi: RationalMap, ratios: Sequence, count: int, seed: int) -> bool:
+    """Each ratio is conserved exactly over Q at ``count`` rational points where
+    ``phi`` and ``phi^2`` are defined."""
+    if not ratios:
+        return True
+    pts, k = [], 0
+    while len(pts) < count and k < 50 * count:
+        k += 1
+        x = _check_points(phi.dim, 1, seed + k)[0]
+        try:
+            phi(phi(x))
+        except ZeroDivisionError:
+            continue
+        pts.append(x)
+    try:
+        for r in ratios:
+            verify(phi, r, pts)
+    except ArithmeticError:
+        return False
+    return True
+
+
+def _multimodular(run, lift, accept, start: int, max_primes: int, phi=None):
+    """Run ``run(p)`` -> ``(info, key, vectors)`` (residue vectors mod p; ``key``
+    the exact dimensions and supports, equal for every lucky prime) over primes from
+    ``start``, CRT-combining the vectors of equal ``key`` until they reconstruct
+    (``lift``) to rationals that ``accept``; returns ``(info, lifted, primes used)``.
+    After the first prime of a group the (exact, costly) ``accept`` runs only once the
+    reconstruction has stabilised: unchanged by the prime just added."""
+    groups: dict = {}  # key -> [info, modulus, vectors, primes, last reconstruction]
+    tried = []
+    for p in itertools.islice(primes(start), max_primes):
+        tried.append(p)
+        if phi is not None and not good_reduction(phi, p):
+            continue
+        try:
+            info, key, vectors = run(p)
+        except ArithmeticError:  # ZeroDivisionError, UnluckyPrime: a degenerate prime
+            continue
+        g = groups.get(key)
+        if g is None:
+            g = groups[key] = [info, 1, [[0] * len(v) for v in vectors], [], None]
+        g[2] = [_crt(a, g[1], [int(x) for x in b], p) for a, b in zip(g[2], vectors)]
+        g[1] *= p
+        g[3].append(p)
+        try:
+            lifted = [[flint.fmpq(*_as_pair(rational_reconstruction(x, g[1]))) for x in v]
+                      for v in g[2]]
+        except ArithmeticError:
+            g[4] = None
+            continue
+        stable = len(g[3]) == 1 or lifted == g[4]
+        g[4] = lifted
+        if not stable:
+            continue
+        out = lift(g[0], lifted)
+        if accept(out):
+            return g[0], out, g[3]
+    raise ArithmeticError(
+        f"two-point search: no reconstruction over Q verified after {len(tried)} primes "
+        f"(the coefficients are too tall, or every prime tried was unlucky)")
+
+
+def _as_pair(f: Fraction) -> tuple[int, int]:
+    return f.numerator, f.denominator
 
 
 def bilinear_exponents(n: int) -> list[tuple[int, ...]]:
@@ -242,6 +358,8 @@ class TwoPointSearch:
     #: family through each element of the last nonzero one (1: no family there)
     meets: list = field(default_factory=list)
     families: list = field(default_factory=list)
+    #: the primes whose results were combined (CRT) into the ratios, first to last
+    primes: list = field(default_factory=list)
 
     @property
     def complete(self) -> bool:
@@ -254,12 +372,52 @@ class TwoPointSearch:
 
 
 def search(phi: RationalMap, orbits: int = 8, seed: int = 0, p: int = PRIME,
-           basis: str = "bilinear") -> TwoPointSearch:
+           basis: str = "bilinear", max_primes: int = MAX_PRIMES) -> TwoPointSearch:
     """Conserved ratios ``N / D`` with ``N, D`` in ``basis`` (bilinear: bidegree
-    <= (1, 1); quadratic: total degree <= 2 in ``(x, y)``); see the module docstring."""
+    <= (1, 1); quadratic: total degree <= 2 in ``(x, y)``); see the module docstring.
+    The search runs mod ``p`` and, where that prime is unlucky or too small for the
+    coefficients, over the primes below it, combined (CRT) until the lifted ratios hold
+    exactly over Q at rational points; raises ArithmeticError after ``max_primes``."""
     t0 = time.perf_counter()
     if orbits < 5:
         raise ValueError(f"orbits: need at least 5 (4 to build, 1 to check), got {orbits}")
+    if max_primes < 1:
+        raise ValueError(f"max_primes: need at least 1, got {max_primes}")
+    n = phi.dim
+    ncols = len(exponents_of(basis, n))
+    if phi.ring.nvars() != phi.dim:
+        raise ValueError("phi: substitute the extra generators (eps, parameters) first")
+
+    def run(q):
+        found = _search_mod(phi, orbits, seed, q, basis)
+        vectors = sorted(found.ratios, key=_support)
+        supports = [_support(v) for v in vectors]
+        # ratios told apart by their supports only: equal supports cannot be matched
+        # between primes, so such a result stands alone (its own group)
+        alone = (q,) if len(set(supports)) < len(supports) else ()
+        key = (found.graph_relations, tuple(found.orbit_relations), found.union,
+               found.pair_space, tuple(found.meets), tuple(found.families),
+               tuple(supports), alone)
+        return found, key, vectors
+
+    def lift(_, lifted):
+        return [TwoPointRatio(tuple(v[:ncols]), tuple(v[ncols:]), n, basis) for v in lifted]
+
+    found, ratios, used = _multimodular(
+        run, lift, lambda rs: _conserved(phi, rs, CHECK_POINTS, seed), p, max_primes, phi)
+    return dataclasses.replace(found, ratios=ratios, seconds=time.perf_counter() - t0,
+                               primes=used)
+
+
+def _support(v) -> tuple:
+    return tuple(j for j, x in enumerate(v) if x)
+
+
+def _search_mod(phi: RationalMap, orbits: int, seed: int, p: int,
+                basis: str) -> TwoPointSearch:
+    """The search mod p; its ``ratios`` are residue vectors ``N | D`` (full coordinates,
+    the graph pivots zero) of the echelon pairs, to be lifted by the caller."""
+    t0 = time.perf_counter()
     n = phi.dim
     ncols = len(exponents_of(basis, n))
     fp = _ModularMap(phi, p)
@@ -313,10 +471,11 @@ def search(phi: RationalMap, orbits: int = 8, seed: int = 0, p: int = PRIME,
             full = [0] * ncols
             for j, c in zip(keep, v):
                 full[j] = c
-            fam = family(phi, Residues(tuple(full)), basis, seed=seed + 1, p=p)
-            families.append(fam.dimension)
-            if fam.dimension > 2:
-                ratios += fam.ratios()
+            fam = _family_mod(phi, full, basis, 6, seed + 1, p)
+            families.append(fam["dimension"])
+            if fam["dimension"] > 2:
+                members, lead = fam["members"], fam["lead"]
+                ratios += [m + members[lead] for k, m in enumerate(members) if k != lead]
     else:
         k = len(S[0])
         C12 = _solve(T, S[0] + S[1], p).inv()  # T-coordinates -> (S1 | S2) coordinates
@@ -349,7 +508,7 @@ def search(phi: RationalMap, orbits: int = 8, seed: int = 0, p: int = PRIME,
                 W = _echelon([[int(v) for v in (s * S1).entries()],
                               [int(v) for v in (s * L3 * S2).entries()]], p)
                 if len(W) == 2 and all(len(_intersect(K, W, m, p)) == 1 for K in kernels):
-                    ratios.append(_lift(W, keep, ncols, p, n, basis))
+                    ratios.append([c for row in W for c in _full(row, keep, ncols)])
             if dim > 1:
                 notes.append("an eigenspace of dimension > 1: the pairs in it are not "
                              "separated")
@@ -358,18 +517,12 @@ def search(phi: RationalMap, orbits: int = 8, seed: int = 0, p: int = PRIME,
                           eigenspaces, meets, families)
 
 
-def _lift(W, keep, ncols, p, n, basis="bilinear") -> TwoPointRatio:
-    """The echelon pair over F_p as exact rationals: first row over second, so the
-    ratio is the first row's value in units of the second."""
-    rows = []
-    for row in W:
-        full = [flint.fmpq(0)] * ncols
-        for j, v in zip(keep, row):
-            if v:
-                f = rational_reconstruction(v, p)
-                full[j] = flint.fmpq(f.numerator, f.denominator)
-        rows.append(tuple(full))
-    return TwoPointRatio(rows[0], rows[1], n, basis)
+def _full(row, keep, ncols) -> list[int]:
+    """A vector modulo the graph relations in full coordinates (graph pivots zero)."""
+    full = [0] * ncols
+    for j, v in zip(keep, row):
+        full[j] = int(v)
+    return full
 
 
 def verify(phi: RationalMap, ratio: TwoPointRatio, points: Sequence) -> int:
@@ -436,30 +589,64 @@ class TwoPointFamily:
 
 
 def family(phi: RationalMap, denominator: Sequence, basis: str = "bilinear",
-           orbits: int = 6, seed: int = 1, p: int = PRIME) -> TwoPointFamily:
+           orbits: int = 6, seed: int = 1, p: int = PRIME,
+           max_primes: int = MAX_PRIMES) -> TwoPointFamily:
     """The space of ``N`` with ``N / D`` conserved, ``D`` given (exact coefficients over
     ``basis``): ``N(z_n) D(z_{n+1}) = N(z_{n+1}) D(z_n)`` along orbits over F_p is
     linear in ``N`` once ``D`` is fixed. Solved exactly mod p, modulo the graph
-    relations, then lifted by rational reconstruction (check over Q with ``verify``)."""
+    relations, then lifted by rational reconstruction, over further primes (CRT) where
+    ``p`` is unlucky or too small, until the ratios hold exactly over Q at rational
+    points. A ``Residues`` denominator (known mod ``p`` only) is solved mod ``p`` alone."""
     t0 = time.perf_counter()
     n = phi.dim
-    exps = exponents_of(basis, n)
-    ncols = len(exps)
+    ncols = len(exponents_of(basis, n))
     if len(denominator) != ncols:
         raise ValueError(f"denominator: {len(denominator)} coefficients for a basis of {ncols}")
+    if isinstance(denominator, Residues):
+        fam = _family_mod(phi, list(denominator.residues), basis, orbits, seed, p)
+        members = fam["members"]
+        if len(members) == 1:
+            # only D itself, an element known mod p: nothing over Q to lift
+            return TwoPointFamily(None, [], 1, fam["graph"], fam["conditions"], basis, n,
+                                  time.perf_counter() - t0)
+        lifted = [tuple(flint.fmpq(*_as_pair(rational_reconstruction(v, p))) for v in row)
+                  for row in members]
+        return TwoPointFamily(lifted[fam["lead"]], lifted, fam["dimension"], fam["graph"],
+                              fam["conditions"], basis, n, time.perf_counter() - t0)
+    D = tuple(poly.rational(c) for c in denominator)
+
+    def run(q):
+        if any(int(c.q) % q == 0 for c in D):
+            raise UnluckyPrime(f"a coefficient of the denominator is not defined mod {q}")
+        dvec = [int(c.p) * pow(int(c.q), -1, q) % q for c in D]
+        if not any(dvec):
+            raise UnluckyPrime(f"the denominator vanishes mod {q}")
+        fam = _family_mod(phi, dvec, basis, orbits, seed, q)
+        key = (fam["dimension"], fam["graph"], tuple(_support(m) for m in fam["members"]))
+        return fam, key, fam["members"]
+
+    def lift(fam, lifted):
+        return TwoPointFamily(D, [tuple(m) for m in lifted], fam["dimension"], fam["graph"],
+                              fam["conditions"], basis, n, 0.0)
+
+    _, out, _ = _multimodular(run, lift, lambda f: _conserved(phi, f.ratios(), CHECK_POINTS,
+                                                                 seed), p, max_primes, phi)
+    return dataclasses.replace(out, seconds=time.perf_counter() - t0)
+
+
+def _family_mod(phi: RationalMap, dvec: list, basis: str, orbits: int, seed: int,
+                p: int) -> dict:
+    """``family`` mod p for the residues ``dvec`` of D: the members (echelon rows mod p,
+    a complement of the graph relations), the index of the one standing for D, and
+    the exact counts."""
+    n = phi.dim
+    ncols = len(exponents_of(basis, n))
     fp = _ModularMap(phi, p)
     rng = random.Random(seed)
 
     def point():
         return [rng.randrange(p) for _ in range(n)]
 
-    def reduce(q):
-        q = poly.rational(q)
-        return int(q.p) * pow(int(q.q), -1, p) % p
-
-    # a denominator known only mod p (an element of the family found on orbits) serves too
-    dvec = denominator.residues if isinstance(denominator, Residues) else [
-        reduce(c) for c in denominator]
     graph = _echelon(_null([_values(x, fp(x), p, basis) for x in
                             (point() for _ in range(ncols + 10))], ncols, p), p)
     rows = []
@@ -475,20 +662,10 @@ def family(phi: RationalMap, denominator: Sequence, basis: str = "bilinear",
     # a complement of the graph relations: the rref rows whose pivots the graph misses
     full = _echelon(graph + space, p)
     members = [row for row in full if _pivots([row])[0] not in gpiv]
-    lifted = []
-    if isinstance(denominator, Residues) and len(members) == 1:
-        # only D itself, an element known mod p: nothing over Q to lift
-        return TwoPointFamily(None, [], 1, len(graph), len(rows), basis, n,
-                              time.perf_counter() - t0)
-    for row in members:
-        out = []
-        for v in row:
-            f = rational_reconstruction(v, p)
-            out.append(flint.fmpq(f.numerator, f.denominator))
-        lifted.append(tuple(out))
-    if isinstance(denominator, Residues):  # the lifted member with D's leading pivot
-        lead = _pivots([dvec])[0]
-        denominator = next(m for m, row in zip(lifted, members) if row[lead])
-    return TwoPointFamily(tuple(poly.rational(c) for c in denominator), lifted,
-                          len(space) - len(graph), len(graph), len(rows), basis, n,
-                          time.perf_counter() - t0)
+    # the member standing for D: the first with a nonzero entry at D's leading pivot
+    col = _pivots([dvec])[0]
+    lead = next((k for k, row in enumerate(members) if row[col]), None)
+    if lead is None:
+        raise UnluckyPrime(f"the denominator is not in its family mod {p}")
+    return {"members": members, "lead": lead, "dimension": len(space) - len(graph),
+            "graph": len(graph), "conditions": len(rows)}

@@ -23,6 +23,10 @@ SYSTEMS = ("euler", "clebsch")
 MAPS = ("kahan", "kahan-x", "kahan-y")
 MAX_DEGREE = 6
 DEFAULT_EPS = "1/10"
+#: most decimal digits of eps's numerator and denominator, by system: the Clebsch
+#: Jacobian (degree 30, ~20000 terms) is factorised over Q, which takes minutes at 17
+#: digits already; the two-point search itself lifts any height (multi-modular)
+MAX_EPS_DIGITS = {"euler": 400, "clebsch": 20}
 
 EXAMPLE = """\
 examples:
@@ -46,7 +50,9 @@ def register(sub):
     p.add_argument("--degree", default="2", help=f"highest degree of the Darboux polynomials, "
                    f"0..{MAX_DEGREE} (default 2)")
     p.add_argument("--eps", default=DEFAULT_EPS, help="eps = h/2, a positive rational such as "
-                   f"1/10 or 0.05 (default {DEFAULT_EPS})")
+                   f"1/10 or 0.05, numerator and denominator of at most "
+                   f"{MAX_EPS_DIGITS['clebsch']} digits for clebsch, "
+                   f"{MAX_EPS_DIGITS['euler']} for euler (default {DEFAULT_EPS})")
     p.add_argument("--json", default=None, metavar="PATH", help="write the results as JSON")
     p.set_defaults(func=run)
 
@@ -71,6 +77,11 @@ def parse(system: str, map_name: str, degree, eps) -> tuple[str, str, int, Fract
         raise ValueError(f"--eps: not a rational number: {eps!r}") from None
     if e <= 0:
         raise ValueError(f"--eps: must be positive, got {eps!r}")
+    digits = max(len(str(e.numerator)), len(str(e.denominator)))
+    if digits > MAX_EPS_DIGITS[system]:
+        raise ValueError(f"--eps: {eps!r} is too tall for --system {system}: its numerator "
+                         f"and denominator may have at most {MAX_EPS_DIGITS[system]} digits "
+                         f"each (it has {digits}; the exact Jacobian is factorised over Q)")
     return system, map_name, deg, e
 
 
@@ -175,9 +186,12 @@ def run(args) -> int:
     system, map_name, degree, eps = parse(args.system, args.map, args.degree, args.eps)
     if args.json:
         check_writable(args.json, "--json")
+    # everything is computed before anything is printed or written: a failure leaves
+    # neither a partial table on stdout nor a JSON document
     result = analyse(system, map_name, degree, eps)
+    lines = two_point_lines(system, map_name, eps)
     print(table(result), file=sys.stdout)
-    print("\n".join(two_point_lines(system, map_name, eps)), file=sys.stdout)
+    print("\n".join(lines), file=sys.stdout)
     if args.json:
         write_json(args.json, result)
     return 0

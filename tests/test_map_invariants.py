@@ -473,3 +473,115 @@ def test_quadratic_basis_has_no_family_beyond_pairs_for_phi_x():
     for r in euler.ratios:
         assert two_point.verify(phi, r, pts) == 20
     assert two_point.independent_count(phi, euler.ratios, pts[0]) == 2
+
+
+# -- unlucky primes and tall eps: retry over other primes, CRT --------------------------
+
+P = two_point.PRIME
+TALL = "12345678901234567/3"
+
+
+@pytest.mark.parametrize("eps", [str(P), f"1/{P}", TALL, "1e-300"])
+def test_search_survives_unlucky_primes_and_tall_eps(eps):
+    """eps = p (the map mod p is the identity) and eps = 1/p (not defined mod p) skip
+    the prime; a tall eps has coefficients beyond one 61-bit prime, lifted by CRT over
+    several. Either way the two Euler ratios come out and hold exactly over Q at 24
+    fresh rational points, with the exact dimensions of eps = 1/10."""
+    phi = maps.kahan(EulerTop(("1", "2", "4")).exact_X, poly.rational(eps))
+    assert two_point.good_reduction(phi, P) == (eps in (TALL, "1e-300"))
+    found = two_point.search(phi)
+    assert (found.primes[0] == P) == (eps in (TALL, "1e-300"))
+    assert len(found.primes) > 1 and P not in found.primes[1:]
+    pts = orbits.sample_points(3, 24, seed=31)
+    assert len(found.ratios) == 2 and found.families == [3]
+    for r in found.ratios:
+        assert two_point.verify(phi, r, pts) == 24
+    assert two_point.independent_count(phi, found.ratios, pts[0]) == 2
+    # eps shows up in the exact coefficients: the ratio with a constant term has one
+    # of the height of eps^2 (1 + eps^2 q form, as in the continuum-limit test)
+    heights = [max(abs(c.p), c.q) for r in found.ratios
+               for c in (*r.numerator, *r.denominator)]
+    assert max(heights) >= poly.rational(eps).q or max(heights) >= poly.rational(eps).p
+
+
+def test_clebsch_search_with_eps_equal_to_the_prime():
+    """The reviewed failure: phi_X with eps = 2^61 - 1 over F_(2^61 - 1) degenerates.
+    Now that prime is skipped and the search is complete with the dimensions of
+    eps = 1/10, both ratios exact over Q."""
+    phi = maps.kahan(ClebschSystem().exact_X, poly.rational(P))
+    found = two_point.search(phi)
+    assert P not in found.primes and found.complete and len(found.ratios) == 2
+    assert found.graph_relations == 6 and set(found.orbit_relations) == {11}
+    pts = orbits.sample_points(6, 8, seed=41)
+    for r in found.ratios:
+        assert two_point.verify(phi, r, pts) == 8
+
+
+def test_family_with_eps_the_inverse_prime():
+    """family() skips the unlucky prime too: through the paper's D1 at eps = 1/p the
+    members still contain D2, D3, D4 (closed forms), the ratios exact over Q."""
+    top = EulerTop(("1", "2", "4"))
+    e = poly.rational(f"1/{P}")
+    phi = maps.kahan(top.exact_X, e)
+    x1, x2, x3 = phi.ring.gens()
+    D = paper_D(x1, x2, x3, *exact_b(top), e)
+    exps = two_point.quadratic_exponents(3)
+    fam = two_point.family(phi, _coefficients(D[0], exps, 3), "quadratic")
+    M = darboux.flint.fmpq_mat([list(m) for m in fam.members])
+    for k in (1, 2, 3):
+        assert darboux.flint.fmpq_mat([*map(list, fam.members), _coefficients(D[k], exps, 3)]
+                                      ).rank() == M.rank(), f"D{k + 1}"
+    pts = orbits.sample_points(3, 12, seed=43)
+    for r in fam.ratios():
+        assert two_point.verify(phi, r, pts) == 12
+
+
+def test_search_gives_up_cleanly_after_max_primes():
+    phi = maps.kahan(EulerTop().exact_X, poly.rational("1e-300"))
+    with pytest.raises(ArithmeticError, match="after 3 primes"):
+        two_point.search(phi, max_primes=3)
+    with pytest.raises(ValueError, match="max_primes"):
+        two_point.search(phi, max_primes=0)
+
+
+def test_primes_and_good_reduction():
+    ps = list(__import__("itertools").islice(two_point.primes(), 4))
+    assert ps[0] == P and ps == sorted(ps, reverse=True)
+    assert all(darboux.flint.fmpz(q).is_prime() for q in ps) and ps[1] > 2**60
+    phi = maps.kahan(EulerTop().exact_X, EPS)
+    assert two_point.good_reduction(phi, P) and not two_point.good_reduction(phi, 5)
+
+
+@pytest.mark.parametrize("eps", [str(P), f"1/{P}", TALL])
+def test_cli_euler_unlucky_and_tall_eps(tmp_path, capsys, eps):
+    out = tmp_path / "e.json"
+    assert cli.main(["map-invariants", "--eps", eps, "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "ratios N(x, x~)/D(x, x~) of bidegree <= (1, 1): 2 (2 functionally independent)" \
+        in text
+    assert json.loads(out.read_text())["eps"] == str(Fraction(eps))
+
+
+def test_cli_clebsch_refuses_too_tall_eps(tmp_path, capsys):
+    out = tmp_path / "c.json"
+    assert cli.main(["map-invariants", "--system", "clebsch", "--eps", "1e-300",
+                     "--json", str(out)]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip()
+    assert len(err.splitlines()) == 1 and "--eps" in err and "1e-300" in err and "20" in err
+    assert captured.out == "" and not out.exists()
+    # the bound is on digits: the prime itself (19 digits) passes the parser
+    assert cli_map_invariants.parse("clebsch", "kahan-x", "2", str(P))[3] == P
+
+
+def test_cli_prints_nothing_when_a_late_step_fails(tmp_path, capsys, monkeypatch):
+    """The tables are printed only after every computation succeeded: a failure in the
+    two-point search (after the Darboux analysis) leaves stdout and the JSON empty."""
+    def boom(*args, **kwargs):
+        raise ArithmeticError("two-point search: no reconstruction")
+
+    monkeypatch.setattr(cli_map_invariants.two_point, "search", boom)
+    out = tmp_path / "e.json"
+    assert cli.main(["map-invariants", "--json", str(out)]) == 1
+    captured = capsys.readouterr()
+    assert captured.out == "" and "no reconstruction" in captured.err and not out.exists()
