@@ -46,7 +46,9 @@ def register(sub):
 def run(args) -> int:
     available = _available()
     names = list(available) if args.only is None else [s.strip() for s in args.only.split(",")]
-    for name in names:
+    for i, name in enumerate(names):
+        if name in names[:i]:  # each section would run and print again
+            raise ValueError(f"--only: section {name!r} given twice")
         if name not in SECTIONS:
             raise ValueError(f"--only: unknown section {name!r}; known: {', '.join(SECTIONS)}")
         if name not in available:

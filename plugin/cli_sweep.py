@@ -62,7 +62,7 @@ def run(args) -> int:
         raise ValueError(f"--out: {str(out)!r} exists; pass --resume to add the missing cells, "
                          "or choose another path")
     if args.resume and out.exists():
-        sweep.read_rows(out)  # refuse a file that is not a results file before any work
+        _read_rows(out, "--out")  # refuse a file that is not a results file before any work
     if args.scheduler and args.workers:
         raise ValueError("--workers: not with --scheduler (the cluster has its own workers)")
 
@@ -102,6 +102,13 @@ def _progress(enabled: bool):
     return CellProgress("sweep", enabled=enabled)
 
 
+def _read_rows(path: Path, flag: str) -> list[dict]:
+    try:
+        return sweep.read_rows(path)
+    except ValueError as exc:
+        raise ValueError(f"{flag}: {exc}") from None
+
+
 def _report(args) -> int:
     for flag in ("out", "scheduler", "workers"):
         if getattr(args, flag):
@@ -113,7 +120,7 @@ def _report(args) -> int:
         raise ValueError(f"--report: {args.report!r} is not a file")
     if args.png:
         check_writable(args.png, "--png")
-    rows = sweep.read_rows(path)
+    rows = _read_rows(path, "--report")
     if not rows:
         raise ValueError(f"--report: {args.report!r} has no rows")
     groups = sweep.aggregate(rows)

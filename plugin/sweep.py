@@ -62,6 +62,11 @@ ROW_PARAMS = ("hash", "model", "model_sha256", "method", "dt", "duration", "stat
 TIMING_KEYS = ("wall_s",)
 SWEEPS_DIR = Path(model_layer.__file__).resolve().parent / "sweeps"  # the ready specs
 DASK_CONNECT_TIMEOUT_S = 5
+# bounds on a spec's sizes, far above any useful sweep, so that a typo is refused at
+# once rather than running for ever, exhausting memory or failing in every cell
+MAX_RANDOM_STATES = 10**6
+MAX_RECORD_EVERY = 10**9
+MAX_CELL_STEPS = 10**9
 
 
 # --------------------------------------------------------------------------- spec
@@ -169,6 +174,8 @@ def _states(where, entries) -> list[tuple[str, list[float] | None]]:
             for key, v in (("count", count), ("seed", seed)):
                 if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                     _fail(f"{w}.random.{key}", f"{v!r} is not a non-negative integer")
+            if count > MAX_RANDOM_STATES:
+                _fail(f"{w}.random.count", f"{count!r} is more than {MAX_RANDOM_STATES:,}")
             scale = rnd.get("scale", 1.0)
             if isinstance(scale, list):
                 if len(scale) != 6:
@@ -270,6 +277,12 @@ def parse_spec(data, where: str = "spec", folder: str | os.PathLike = ".") -> Sp
     record_every = data.get("record_every", 1)
     if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
         _fail(f"{where}.record_every", f"{record_every!r} is not a positive integer")
+    if record_every > MAX_RECORD_EVERY:
+        _fail(f"{where}.record_every", f"{record_every!r} is more than {MAX_RECORD_EVERY:,}")
+    for (i, dt), (j, duration) in itertools.product(enumerate(dts), enumerate(durations)):
+        if duration / dt > MAX_CELL_STEPS:
+            _fail(f"{where}.dt[{i}]", f"{dt:g} with duration[{j}] {duration:g} is "
+                  f"{duration / dt:.3g} steps a cell, more than {MAX_CELL_STEPS:,}")
     for key, axis in (("models", models), ("methods", methods), ("dt", dts),
                       ("duration", durations), ("initial_states", states)):
         if not axis:
@@ -422,7 +435,10 @@ def read_rows(path: str | os.PathLike) -> list[dict]:
     """Rows of a results file. A last line cut short (a sweep killed while writing)
     is ignored; any other line that is not a row is an error naming the line."""
     p = Path(path)
-    text = p.read_text()
+    try:
+        text = p.read_text()
+    except UnicodeDecodeError:
+        raise ValueError(f"{str(p)!r} is not a text file") from None
     lines = text.split("\n")
     rows = []
     for i, line in enumerate(lines, 1):
@@ -434,8 +450,13 @@ def read_rows(path: str | os.PathLike) -> list[dict]:
             if i == len(lines):  # no newline after it: cut short
                 continue
             raise ValueError(f"{str(p)!r} line {i} is not a JSON row") from None
-        if not isinstance(row, dict) or "hash" not in row:
-            raise ValueError(f"{str(p)!r} line {i} is not a sweep row")
+        if not isinstance(row, dict):
+            raise ValueError(f"{str(p)!r} line {i} is not a sweep row (not an object)")
+        results = ("wall_s", "integrals") if row.get("status") == "ok" else ("error",)
+        missing = [k for k in (*ROW_PARAMS, "status", *results) if k not in row]
+        if missing:  # the report and --resume read these
+            raise ValueError(f"{str(p)!r} line {i} is not a sweep row (no "
+                             f"{', '.join(map(repr, missing))})")
         rows.append(row)
     return rows
 
@@ -482,6 +503,10 @@ def _worker_init():
     # Ctrl-C reaches the whole process group: only the parent handles it, so that a
     # worker never reports a half-run cell as done.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # MuJoCo's warnings would go to a MUJOCO_LOG.TXT in the current folder; an unstable
+    # run already fails its cell with the reason
+    import mujoco
+    mujoco.set_mju_user_warning(lambda message: None)
     # A parent killed outright (SIGKILL) cannot stop its pool: leave with it.
     parent = os.getppid()
 
@@ -501,6 +526,50 @@ def process_pool(workers: int | None = None) -> cf.ProcessPoolExecutor:
                                   initializer=_worker_init)
 
 
+async def _ask_scheduler_identity(address: str, timeout: float) -> dict:
+    from distributed.comm import connect
+
+    comm = await connect(address, timeout=timeout)
+    try:
+        await comm.write({"op": "identity", "reply": True})
+        return await comm.read()
+    finally:
+        comm.abort()
+
+
+def _check_scheduler(address: str, timeout: float):
+    """Ask ``address`` who it is, all within ``timeout`` seconds. ``distributed``'s own
+    connect waits without limit for the handshake of a server that accepts and stays
+    silent, and reads a length from any bytes sent (a banner: exabytes to allocate),
+    so the sync ``Client`` is made only once a scheduler has answered."""
+    import asyncio
+
+    from distributed.comm import get_address_host_port
+
+    try:
+        get_address_host_port(address)  # the address itself, before any network
+    except ValueError as exc:
+        raise ValueError(f"--scheduler: {address!r} is not an address of a Dask scheduler "
+                         f"({exc})") from None
+
+    def refuse(reason: str):
+        raise ValueError(f"--scheduler: {address!r} did not answer as a Dask scheduler "
+                         f"within {timeout:g} s ({reason})") from None
+
+    try:
+        reply = asyncio.run(asyncio.wait_for(_ask_scheduler_identity(address, timeout),
+                                             timeout))
+    except TimeoutError:
+        refuse("no answer")
+    except OSError as exc:  # refused, reset, closed
+        refuse(_one_line(exc)[:200])
+    except Exception:  # noqa: BLE001 - bytes of another protocol read as Dask frames
+        refuse("it speaks another protocol")
+    if not (isinstance(reply, dict) and isinstance(reply.get("workers"), dict)):
+        kind = reply.get("type") if isinstance(reply, dict) else type(reply).__name__
+        refuse(f"it answered as {str(kind)[:60]!r}")
+
+
 @contextlib.contextmanager
 def dask_executor(address: str, timeout: float | None = None):
     """A ``concurrent.futures.Executor`` on a Dask ``distributed`` scheduler; yields
@@ -510,13 +579,13 @@ def dask_executor(address: str, timeout: float | None = None):
     except ImportError:
         raise ValueError(f"--scheduler {address!r}: needs the optional extra dask "
                          "(pip install 'clebsch[dask]')") from None
+    timeout = DASK_CONNECT_TIMEOUT_S if timeout is None else timeout
+    _check_scheduler(address, timeout)
     try:
-        timeout = DASK_CONNECT_TIMEOUT_S if timeout is None else timeout
         client = Client(address, timeout=timeout)
-    except (OSError, TimeoutError, ValueError) as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ValueError(f"--scheduler: cannot reach {address!r} within {timeout:g} s "
-                         f"({msg})") from None
+    except Exception as exc:  # noqa: BLE001 - it answered the probe, then went away
+        raise ValueError(f"--scheduler: {address!r} did not answer as a Dask scheduler "
+                         f"within {timeout:g} s ({_one_line(exc)[:200]})") from None
     try:
         n = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())
         yield client.get_executor(pure=False), max(1, n)

@@ -3,12 +3,15 @@ kill; failing cells; the report; bad input through the CLI."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -119,12 +122,25 @@ def test_random_states_are_reproducible_and_uniform_in_the_box():
     ({"models": [{"ellipsoid": {"semi_axes": [1, 2, 3], "density": 1}}]},
      "missing key 'fluid_density'"),
     ({"record_every": 0}, "record_every: 0 is not a positive integer"),
+    ({"record_every": 1e20}, "record_every: 1e+20 is not a positive integer"),
+    ({"record_every": 10**20}, "record_every: 100000000000000000000 is more than 1,000,000,000"),
+    ({"initial_states": [{"random": {"count": 10**11}}]},
+     "initial_states[0].random.count: 100000000000 is more than 1,000,000"),
+    ({"dt": [0.01, 1e-300]},
+     "dt[1]: 1e-300 with duration[0] 0.1 is 1e+299 steps a cell, more than 1,000,000,000"),
+    ({"dt": 1e-9, "duration": [1, 2]},
+     "dt[0]: 1e-09 with duration[1] 2 is 2e+09 steps a cell"),
 ])
 def test_bad_specs_name_the_key(bad, where):
     with pytest.raises(ValueError) as info:
         sweep.parse_spec(base_spec(**bad))
     assert where in str(info.value)
     assert "\n" not in str(info.value)
+
+
+def test_sizes_up_to_the_caps_are_accepted():
+    spec = sweep.parse_spec(base_spec(dt=1e-8, duration=10, record_every=10**9))
+    assert spec.record_every == 10**9 and sweep.cell_steps(spec.cells()[0]) == 10**9
 
 
 def test_ready_spec_compares_the_steppers_with_rk4_and_builtin_on_100_states():
@@ -157,7 +173,7 @@ def test_chunks_deal_every_cell_once_in_even_mixes():
 
 
 def test_read_rows_drops_a_line_cut_short_but_not_a_bad_line(tmp_path):
-    good = json.dumps({"hash": "a" * 16, "status": "ok"})
+    good = json.dumps(_row("rk4", 0.01, 1e-6, 0.1, "a" * 16))
     p = write(tmp_path / "r.jsonl", good + "\n" + '{"hash": "bb')
     assert [r["hash"] for r in sweep.read_rows(p)] == ["a" * 16]
     sweep._drop_partial_line(p)
@@ -167,12 +183,35 @@ def test_read_rows_drops_a_line_cut_short_but_not_a_bad_line(tmp_path):
         sweep.read_rows(q)
 
 
+@pytest.mark.parametrize("drop, needle", [
+    ("model", "line 2 is not a sweep row (no 'model')"),
+    ("model_sha256", "line 2 is not a sweep row (no 'model_sha256')"),
+    ("status", "line 2 is not a sweep row (no 'status')"),
+    ("integrals", "line 2 is not a sweep row (no 'integrals')"),
+])
+def test_read_rows_refuses_a_row_without_the_keys_it_is_read_for(tmp_path, drop, needle):
+    good = _row("rk4", 0.01, 1e-6, 0.1, "a" * 16)
+    bad = {k: v for k, v in _row("rk4", 0.01, 1e-6, 0.1, "b" * 16).items() if k != drop}
+    p = write(tmp_path / "r.jsonl", json.dumps(good) + "\n" + json.dumps(bad) + "\n")
+    with pytest.raises(ValueError) as info:
+        sweep.read_rows(p)
+    assert str(p) in str(info.value) and needle in str(info.value)
+
+
+def test_read_rows_refuses_a_binary_file_naming_it(tmp_path):
+    p = tmp_path / "r.jsonl"
+    p.write_bytes(b"\xff\xfe\x00garbage\n")
+    with pytest.raises(ValueError, match="r.jsonl' is not a text file"):
+        sweep.read_rows(p)
+
+
 # ------------------------------------------------------------------ report
 
 
 def _row(method, dt, drift, wall, h, status="ok"):
-    return {"hash": h, "model": "m", "method": method, "dt": dt, "duration": 1.0,
-            "state": "s", "qvel": None, "record_every": 1, "status": status, "steps": 10,
+    return {"hash": h, "model": "m", "model_sha256": None, "method": method, "dt": dt,
+            "duration": 1.0, "state": "s", "qvel": None, "record_every": 1, "status": status,
+            "steps": 10,
             "wall_s": wall, "error": None if status == "ok" else "RuntimeError: boom",
             "integrals": {"energy": {"initial": 1.0, "max_rel_drift": drift,
                                      "final_rel_drift": drift}} if status == "ok" else None}
@@ -212,6 +251,7 @@ def _run_cli(args, capsys):
     (json.dumps(base_spec(colour="red")), "unknown key 'colour'"),
     (json.dumps(base_spec(methods=[])), "empty grid"),
     (json.dumps(base_spec(dt=[0.01, -0.001])), "dt[1]: -0.001 is not positive"),
+    (json.dumps(base_spec(dt=1e-300)), "dt[0]: 1e-300 with duration[0] 0.1 is 1e+299 steps"),
 ])
 def test_cli_bad_spec_exit_2_results_untouched(tmp_path, capsys, content, needle):
     spec = write(tmp_path / "s.json", content)
@@ -220,6 +260,21 @@ def test_cli_bad_spec_exit_2_results_untouched(tmp_path, capsys, content, needle
     code, err = _run_cli(["sweep", "--spec", str(spec), "--out", str(out), "--resume"], capsys)
     assert code == 2 and len(err) == 1 and needle in err[0]
     assert out.read_bytes() == before
+
+
+@pytest.mark.parametrize("content", [b'{"hash": 1}\n', b"\xff\xd8\xff\xe0 binary\n"])
+@pytest.mark.parametrize("flag", ["--report", "--out"])
+def test_cli_file_that_is_not_results_exit_2_naming_flag_and_file(tmp_path, capsys, content,
+                                                                  flag):
+    spec = write(tmp_path / "s.json", base_spec())
+    results = tmp_path / "b.jsonl"
+    results.write_bytes(content)
+    args = (["sweep", "--report", str(results)] if flag == "--report" else
+            ["sweep", "--spec", str(spec), "--out", str(results), "--resume", "--no-progress"])
+    code, err = _run_cli(args, capsys)
+    assert code == 2 and len(err) == 1
+    assert err[0].startswith(f"clebsch: error: {flag}: {str(results)!r}")
+    assert results.read_bytes() == content
 
 
 def test_cli_output_folder_missing(tmp_path, capsys):
@@ -249,6 +304,98 @@ def test_cli_unreachable_scheduler_fails_fast_naming_it(tmp_path, capsys, monkey
                           "--scheduler", "tcp://127.0.0.1:9"], capsys)
     assert time.monotonic() - start < 10
     assert code == 2 and len(err) == 1 and "tcp://127.0.0.1:9" in err[0]
+    assert not out.exists()
+
+
+@contextlib.contextmanager
+def _not_a_scheduler(banner: bytes | None):
+    """A loopback TCP server that accepts and then stays silent, or sends ``banner``
+    (as an SSH server does) and waits."""
+    server = socket.create_server(("127.0.0.1", 0))
+    server.settimeout(0.1)
+    held, stop = [], threading.Event()
+
+    def serve():
+        while not stop.is_set():
+            try:
+                conn, _ = server.accept()
+            except TimeoutError:
+                continue
+            held.append(conn)
+            if banner:
+                conn.sendall(banner)
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        yield f"tcp://127.0.0.1:{server.getsockname()[1]}"
+    finally:
+        stop.set()
+        thread.join()
+        for conn in held:
+            conn.close()
+        server.close()
+
+
+_SWEEP_WITH_SHORT_TIMEOUT = """
+import sys
+from plugin import cli, sweep
+sweep.DASK_CONNECT_TIMEOUT_S = 1
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+def test_cli_silent_server_as_scheduler_exits_2_in_time(tmp_path):
+    # in a process of its own: nothing left waiting on the silent server may hold up
+    # the process's exit
+    pytest.importorskip("distributed")
+    spec = write(tmp_path / "s.json", base_spec())
+    out = write(tmp_path / "r.jsonl", json.dumps(_row("rk4", 0.01, 1e-6, 0.1, "a" * 16)) + "\n")
+    before = out.read_bytes()
+    with _not_a_scheduler(None) as address:
+        start = time.monotonic()
+        proc = subprocess.run(
+            [sys.executable, "-c", _SWEEP_WITH_SHORT_TIMEOUT, "sweep", "--spec", str(spec),
+             "--out", str(out), "--resume", "--scheduler", address],
+            capture_output=True, text=True, timeout=30)
+        elapsed = time.monotonic() - start
+    err = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(err) == 1, proc.stderr
+    assert (f"--scheduler: {address!r} did not answer as a Dask scheduler within 1 s "
+            "(no answer)") in err[0]
+    assert elapsed < 8
+    assert out.read_bytes() == before
+
+
+@pytest.mark.parametrize("banner", [b"SSH-2.0-OpenSSH_9.6\r\n", bytes(range(256)) * 4])
+def test_cli_server_speaking_another_protocol_is_not_a_scheduler(tmp_path, capsys, monkeypatch,
+                                                                 banner):
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(sweep, "DASK_CONNECT_TIMEOUT_S", 1)
+    spec = write(tmp_path / "s.json", base_spec())
+    out = write(tmp_path / "r.jsonl", json.dumps(_row("rk4", 0.01, 1e-6, 0.1, "a" * 16)) + "\n")
+    before = out.read_bytes()
+    with _not_a_scheduler(banner) as address:
+        start = time.monotonic()
+        code, err = _run_cli(["sweep", "--spec", str(spec), "--out", str(out), "--resume",
+                              "--scheduler", address], capsys)
+        assert time.monotonic() - start < 4
+    assert code == 2 and len(err) == 1
+    assert f"--scheduler: {address!r} did not answer as a Dask scheduler within 1 s" in err[0]
+    assert out.read_bytes() == before
+
+
+def test_cli_scheduler_that_is_not_an_address_is_refused_at_once(tmp_path, capsys):
+    pytest.importorskip("distributed")
+    spec = write(tmp_path / "s.json", base_spec())
+    out = tmp_path / "r.jsonl"
+    start = time.monotonic()
+    code, err = _run_cli(["sweep", "--spec", str(spec), "--out", str(out),
+                          "--scheduler", "http://127.0.0.1:8786"], capsys)
+    assert time.monotonic() - start < 1
+    assert code == 2 and len(err) == 1
+    assert ("--scheduler: 'http://127.0.0.1:8786' is not an address of a Dask scheduler "
+            "(unknown address scheme 'http'") in err[0]
     assert not out.exists()
 
 
