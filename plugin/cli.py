@@ -33,14 +33,18 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message}")
 
 
+MAX_COUNT = 10**9  # counts beyond this are typos, and overflow the native loops
+
+
 def positive_int(text: str) -> int:
     """argparse ``type=`` for counts (``--record-every``, ``--workers``)."""
     try:
         k = int(text)
     except ValueError:
         k = 0
-    if k < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    if not 1 <= k <= MAX_COUNT:
+        raise argparse.ArgumentTypeError(
+            f"must be a positive integer up to {MAX_COUNT:.0e}, got {text!r}")
     return k
 
 
@@ -61,6 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
                 raise
             continue
         mod.register(sub)
+    for p in sub.choices.values():  # also after the subcommand: clebsch simulate --debug
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show tracebacks of internal errors")
     examples = filter(None, (_first_example(p) for p in sub.choices.values()))
     parser.epilog = "examples:\n" + "\n".join(f"  {ex}" for ex in examples)
     return parser
@@ -98,6 +105,36 @@ def attach_negative_values(argv: list[str]) -> list[str]:
     return out
 
 
+class _MujocoWarnings:
+    """MuJoCo's runtime warnings, held instead of printed and logged to MUJOCO_LOG.TXT in
+    the current folder; said on stderr, once each, when the command succeeds (a run that
+    went unstable is refused by the simulation itself)."""
+
+    def __init__(self):
+        self.messages: list[str] = []
+
+    def __enter__(self):
+        import mujoco
+
+        self._old = mujoco.get_mju_user_warning()
+        mujoco.set_mju_user_warning(self._hold)
+        return self
+
+    def _hold(self, message: str) -> None:
+        if message not in self.messages:
+            self.messages.append(message)
+
+    def __exit__(self, *exc):
+        import mujoco
+
+        mujoco.set_mju_user_warning(self._old)
+        return False
+
+    def say(self) -> None:
+        for message in self.messages:
+            print(f"clebsch: mujoco warning: {message}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = attach_negative_values(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
@@ -107,7 +144,10 @@ def main(argv: list[str] | None = None) -> int:
         if not getattr(args, "func", None):
             parser.print_help()
             return 2
-        return int(args.func(args) or 0)
+        with _MujocoWarnings() as warnings:
+            code = int(args.func(args) or 0)
+        warnings.say()
+        return code
     except KeyboardInterrupt:
         print("clebsch: interrupted", file=sys.stderr)
         return 130

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 
 from plugin import cli_simulate
-from plugin.output import atomic_path, check_writable
+from plugin.output import atomic_path, check_distinct, check_writable, deferred_sigint
 from plugin.progress import Progress, summary_table
 from plugin.recording import (
     LOG_FLOOR,
@@ -102,47 +102,60 @@ def plot_drift(path, results) -> None:
 
 
 def run(args) -> int:
-    from plugin.simulation import Simulation
+    from plugin.simulation import Diverged, Simulation
     from plugin.simulation import methods as known
 
-    if args.methods is None:
-        methods = [m for m in DEFAULT_METHODS if m in known()]
-        missing = [m for m in DEFAULT_METHODS if m not in known()]
-        if missing:
-            print(f"clebsch compare: {', '.join(missing)}: not available to simulations; "
-                  f"comparing {', '.join(methods)}", file=sys.stderr)
-    else:
+    chosen = args.methods is not None
+    if chosen:
         methods = parse_methods(args.methods)
+    else:
+        methods = list(DEFAULT_METHODS)
     for m in methods:
         if m not in known():
             raise ValueError(f"--methods: unknown method {m!r}; known: {', '.join(known())}")
     if args.png is not None:
         check_png(args.png)
     rrd = recording_path(args, default_name(args.model, "compare"))
+    check_distinct([("--png", args.png), ("--rrd", rrd)])
     # every method is checked (model, dt, method) before the first one runs
     qvel = cli_simulate.parse_qvel(args.qvel)
-    sims = {}
+    sims, left_out = {}, []
     for m in methods:
         try:
             sims[m] = Simulation(args.model, m, args.dt, qvel=qvel)
-        except ValueError as exc:  # the flag here is --methods
+        except ValueError as exc:
             msg = str(exc)
-            raise ValueError("--methods:" + msg.removeprefix("--method:") if
-                             msg.startswith("--method:") else msg) from None
+            if not msg.startswith("--method:"):  # the model or --dt: no method would run
+                raise
+            if chosen:  # the flag here is --methods
+                raise ValueError("--methods:" + msg.removeprefix("--method:")) from None
+            left_out.append(m)  # a default that does not apply to this body
+    if left_out:
+        if not sims:
+            raise ValueError(f"--model: none of the default methods {', '.join(methods)} "
+                             f"applies to {args.model!r}; give --methods")
+        verb = "does" if len(left_out) == 1 else "do"
+        print(f"clebsch compare: {', '.join(left_out)} {verb} not apply to {args.model}; "
+              f"comparing {', '.join(sims)}", file=sys.stderr)
     results = {}
     for m, sim in sims.items():
         with Progress(label=m, enabled=not args.no_progress) as bar:
-            results[m] = sim.run(args.duration, record_every=args.record_every, progress=bar)
+            try:
+                results[m] = sim.run(args.duration, record_every=args.record_every,
+                                     progress=bar)
+            except Diverged as exc:
+                raise Diverged(f"{exc} ({m})") from None
         if results[m].interrupted:
             break
-    print(summary_table(results))
-    interrupted = any(r.interrupted for r in results.values())
-    if interrupted:
-        print(f"clebsch: interrupted during {list(results)[-1]}; keeping what ran",
-              file=sys.stderr)
-    finish(args, rrd, {f"methods/{m}/": r for m, r in results.items()},
-           name=f"{results[methods[0]].model} compare")
-    if args.png is not None:
-        plot_drift(args.png, results)
-        print(f"plot: {args.png}")
+    with deferred_sigint():  # what ran is reported and written whole, Ctrl-C or not
+        print(summary_table(results))
+        interrupted = any(r.interrupted for r in results.values())
+        if interrupted:
+            print(f"clebsch: interrupted during {list(results)[-1]}; keeping what ran",
+                  file=sys.stderr)
+        finish(args, rrd, {f"methods/{m}/": r for m, r in results.items()},
+               name=f"{next(iter(results.values())).model} compare")
+        if args.png is not None:
+            plot_drift(args.png, results)
+            print(f"plot: {args.png}")
     return 130 if interrupted else 0

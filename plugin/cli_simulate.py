@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 
 from plugin import recording
-from plugin.output import check_writable, write_json
+from plugin.output import check_distinct, check_writable, deferred_sigint, write_json
 from plugin.progress import Progress, summary_table
 
 DEFAULT_MODEL = "clebsch_ellipsoid"
@@ -78,24 +78,25 @@ def _simulation(model, method, dt, qvel):
 
 
 def run(args) -> int:
-
-    if args.json:
+    if args.json is not None:
         check_writable(args.json, "--json")
     qvel = parse_qvel(args.qvel)
     sim = _simulation(args.model, args.method, args.dt, qvel)
     args.method = sim.method
     rrd = recording.prepare(args, args.model, args.method)
+    check_distinct([("--json", args.json), ("--rrd", rrd)])
     if not args.duration > 0:  # checked by run() too; before the progress line starts
         raise ValueError(f"--duration: expected a positive number, got {args.duration!r}")
     record_every = getattr(args, "record_every", 1)
     with Progress(label=args.method, enabled=not args.no_progress) as bar:
         result = sim.run(args.duration, record_every=record_every, progress=bar)
-    data = result.to_json()
-    print(f"{result.model}, {result.method}, dt {result.dt:g}: {result.steps} steps in "
-          f"{result.wall_s:.3f} s ({result.steps_per_s:.3g} steps/s)"
-          + (" (interrupted)" if result.interrupted else ""))
-    print(summary_table({result.method: data}))
-    if args.json:
-        write_json(args.json, data)
-    recording.finish(args, rrd, result)
+    with deferred_sigint():  # what ran is reported and written whole, Ctrl-C or not
+        data = result.to_json()
+        print(f"{result.model}, {result.method}, dt {result.dt:g}: {result.steps} steps in "
+              f"{result.wall_s:.3f} s ({result.steps_per_s:.3g} steps/s)"
+              + (" (interrupted)" if result.interrupted else ""))
+        print(summary_table({result.method: data}))
+        recording.finish(args, rrd, result)  # the larger file first: a full disk stops both
+        if args.json is not None:
+            write_json(args.json, data)
     return 130 if result.interrupted else 0

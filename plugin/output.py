@@ -5,28 +5,64 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import signal
 import tempfile
+import threading
 from pathlib import Path
 
 
 def check_writable(path: str | os.PathLike, flag: str) -> Path:
-    """Refuse, before any work is done, an output path whose folder is missing or
-    not writable, or that names a folder. ``flag`` names the option in the message."""
+    """Refuse, before any work is done, an output path that is empty, names a folder or
+    something other than a regular file, or whose folder is missing or not writable.
+    A symbolic link is checked (and later written) through. ``flag`` names the option."""
+    if not str(path):
+        raise ValueError(f"{flag}: the path is empty")
     p = Path(path)
-    folder = p.parent if str(p.parent) else Path(".")
-    if p.is_dir():
+    real = Path(os.path.realpath(p))
+    folder = real.parent
+    if real.is_dir():
         raise ValueError(f"{flag}: {str(path)!r} is a folder, not a file")
+    if real.exists() and not real.is_file():
+        raise ValueError(f"{flag}: {str(path)!r} is not a regular file")
     if not folder.is_dir():
-        raise ValueError(f"{flag}: folder {str(folder)!r} does not exist")
+        raise ValueError(f"{flag}: folder {str(p.parent)!r} does not exist")
     try:  # a real file, not os.access: root passes that even where nothing can be made
-        fd, probe = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".probe", dir=folder)
+        fd, probe = tempfile.mkstemp(prefix=f".{real.name}.", suffix=".probe", dir=folder)
     except OSError:
-        raise ValueError(f"{flag}: folder {str(folder)!r} is not writable") from None
+        raise ValueError(f"{flag}: folder {str(p.parent)!r} is not writable") from None
     os.close(fd)
     os.unlink(probe)
-    if p.exists() and not os.access(p, os.W_OK):
+    if real.exists() and not os.access(real, os.W_OK):
         raise ValueError(f"{flag}: {str(path)!r} is not writable")
     return p
+
+
+def check_distinct(outputs: list[tuple[str, str | os.PathLike | None]]) -> None:
+    """Refuse two output flags naming the same file (one would overwrite the other)."""
+    seen: dict[str, str] = {}
+    for flag, path in outputs:
+        if path is None:
+            continue
+        key = os.path.realpath(path)
+        if key in seen:
+            raise ValueError(f"{flag}: {str(path)!r} is also the file of {seen[key]}")
+        seen[key] = flag
+
+
+@contextlib.contextmanager
+def deferred_sigint():
+    """Hold Ctrl-C back until the block ends, then raise it (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught = []
+    old = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old if old is not None else signal.SIG_DFL)
+    if caught:
+        raise KeyboardInterrupt
 
 
 def _umask() -> int:
@@ -39,8 +75,8 @@ def _umask() -> int:
 def atomic_path(path: str | os.PathLike):
     """Yield a temporary path beside ``path``; rename it onto ``path`` only if the
     block finishes, remove it otherwise."""
-    p = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent or ".")
+    p = Path(os.path.realpath(path))  # through a symbolic link, not over it
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     os.close(fd)
     try:
         yield Path(tmp)
@@ -53,4 +89,4 @@ def atomic_path(path: str | os.PathLike):
 
 def write_json(path: str | os.PathLike, data) -> None:
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n")

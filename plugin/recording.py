@@ -20,22 +20,19 @@ recording is either whole or absent.
 
 from __future__ import annotations
 
-import contextlib
 import datetime as _dt
 import importlib.metadata
 import os
 import shutil
-import signal
 import subprocess
 import sys
-import threading
 from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
 from plugin.cli import positive_int
-from plugin.output import atomic_path, check_writable
+from plugin.output import atomic_path, check_writable, deferred_sigint
 from plugin.simulation import relative_drift  # the one definition of drift
 
 TIMELINE = "sim_time"
@@ -162,22 +159,6 @@ def blueprint(runs: Mapping[str, object]):
     return rrb.Blueprint(rrb.Horizontal(scene, plots, column_shares=[1, 1]))
 
 
-@contextlib.contextmanager
-def deferred_sigint():
-    """Hold Ctrl-C back until the block ends, then raise it (main thread only)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    caught = []
-    old = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old if old is not None else signal.SIG_DFL)
-    if caught:
-        raise KeyboardInterrupt
-
-
 def write_recording(path, runs: Mapping[str, object], record_every: int = 1,
                     name: str | None = None) -> Path:
     """Write ``{prefix: SimulationResult}`` to one ``.rrd`` file, whole or not at all."""
@@ -228,11 +209,20 @@ def recording_path(args, name: str) -> Path | None:
         if args.spawn:
             raise ValueError("--spawn: needs a recording, but --no-rrd was given")
         return None
+    import rerun  # noqa: F401 - slow to import: now, not while a Ctrl-C must be held back
+
     if args.rrd is not None:
         return check_writable(args.rrd, "--rrd")
     stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
-    path = Path("logs") / f"{name}-{stamp}.rrd"
-    if not path.parent.is_dir():  # made when the recording is written, not before
+    folder = Path("logs")
+    path, n = folder / f"{name}-{stamp}.rrd", 1
+    while path.exists():  # two runs in the same second keep both recordings
+        n += 1
+        path = folder / f"{name}-{stamp}-{n}.rrd"
+    if folder.exists() and not folder.is_dir():
+        raise ValueError("--rrd: the default folder 'logs' is a file here; give --rrd PATH "
+                         "or --no-rrd")
+    if not folder.is_dir():  # made when the recording is written, not before
         try:
             check_writable(path.name, "--rrd")
         except ValueError:

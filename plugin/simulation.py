@@ -21,6 +21,7 @@ body) ``impulse_world`` is reported beside ``energy``. With several bodies each 
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -33,6 +34,7 @@ from scipy.spatial.transform import Rotation
 from models.kirchhoff import KirchhoffBody
 from plugin import callback
 from plugin import models as pm
+from plugin.output import deferred_sigint
 
 FORCE_METHODS = {
     "mujoco-euler": mujoco.mjtIntegrator.mjINT_EULER,
@@ -46,6 +48,17 @@ COUPLED_DEFAULT = "midpoint"
 
 class NeedsDiagonalEnergy(ValueError):
     """A splitting asked to drive a body whose mass matrix is not diagonal."""
+
+
+class Diverged(ValueError):
+    """The state stopped being finite (or MuJoCo found it unstable): the step is too
+    large for these velocities."""
+
+
+MAX_STEPS = 10**10  # beyond this a run is a typo in --dt or --duration, not a plan
+SAMPLE_BUDGET = 2**30  # bytes of recorded states a run may keep
+_UNSTABLE = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+             mujoco.mjtWarning.mjWARN_BADQACC)
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CHUNK_S = 0.1  # progress and interrupts are looked at about this often
 
@@ -200,6 +213,9 @@ class Simulation:
             for fb in self.bodies:
                 self.data.qvel[fb.dof:fb.dof + 6] = qvel
         mujoco.mj_forward(self.model, self.data)
+        if not (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))):
+            raise ValueError(f"--model: {str(self.path)!r}: the initial state (keyframe "
+                             "'start') is not finite")
         self._drive = None if method in FORCE_METHODS or method == BUILTIN else \
             self._drive_setup()
 
@@ -317,23 +333,49 @@ class Simulation:
         every = int(record_every)
         if every != record_every or every < 1:
             raise ValueError(f"--record-every: expected a positive integer, got {record_every!r}")
-        total = max(1, int(round(duration / self.dt)))
+        total = self._steps(duration, every)
         step_fn = self._run_drive if self._drive is not None else self._run_mujoco
         t0 = time.perf_counter()
         done, poses, interrupted = step_fn(total, every, progress)
         wall = time.perf_counter() - t0
-        n = len(poses[0][0])
-        times = np.arange(n) * every * self.dt
-        several = len(self.bodies) > 1
-        integrals, tracks = {}, {}
-        for fb, (x, R, c) in zip(self.bodies, poses):
-            tracks[fb.name] = self._track(fb, x, R, c)
-            for k, v in self._integrals(fb, x, R, c).items():
-                integrals[f"{fb.name}/{k}" if several else k] = v
+        try:  # the run is done: a Ctrl-C now only marks it interrupted
+            with deferred_sigint():
+                n = len(poses[0][0])
+                times = np.arange(n) * every * self.dt
+                several = len(self.bodies) > 1
+                integrals, tracks = {}, {}
+                for fb, (x, R, c) in zip(self.bodies, poses):
+                    tracks[fb.name] = self._track(fb, x, R, c)
+                    for k, v in self._integrals(fb, x, R, c).items():
+                        integrals[f"{fb.name}/{k}" if several else k] = v
+        except KeyboardInterrupt:
+            interrupted = True
         return SimulationResult(
             model=self.name, method=self.method, dt=self.dt, steps=done, wall_s=wall,
             steps_per_s=done / wall if wall > 0 else float("inf"), interrupted=interrupted,
             times=times, bodies=tracks, integrals=integrals)
+
+    def _steps(self, duration, every) -> int:
+        """The number of steps, refused when it is none, absurd, or keeps too much."""
+        steps = duration / self.dt
+        if steps < 0.5:
+            raise ValueError(f"--duration: {duration:g} is shorter than one step of "
+                             f"--dt {self.dt:g}")
+        if steps > MAX_STEPS:
+            raise ValueError(f"--dt: {self.dt:g} over --duration {duration:g} is {steps:.3g} "
+                             f"steps, more than {MAX_STEPS:.0e}")
+        total = int(round(steps))
+        if every > total:
+            raise ValueError(f"--record-every: {every} is more than the {total} steps of the "
+                             "run")
+        per_sample = 8 * (mujoco.mj_stateSize(self.model, _STATE) if self._drive is None
+                          else 18 * len(self.bodies))
+        if (total // every + 1) * per_sample > SAMPLE_BUDGET:
+            least = math.ceil(total * per_sample / SAMPLE_BUDGET)
+            raise ValueError(f"--record-every: {every} keeps {total // every + 1} states of the "
+                             f"{total} steps, {(total // every + 1) * per_sample / 2**30:.1f} "
+                             f"GiB; use --record-every {least} or more")
+        return total
 
     def _run_mujoco(self, total, every, progress):
         m, d = self.model, self.data
@@ -345,6 +387,8 @@ class Simulation:
         try:
             for n in chunks:
                 out = rollout.rollout(m, d, state[None], nstep=n)[0][0]
+                if any(d.warning[w].number for w in _UNSTABLE) or not np.all(np.isfinite(out)):
+                    raise self._diverged(chunks.done + n)
                 # out[j] is the state after step j + 1 of the chunk: keep the multiples of
                 # every (each chunk starts at one)
                 rows.append(out[every - 1::every])
@@ -371,15 +415,14 @@ class Simulation:
         try:
             for n in chunks:
                 for k, (_, body, forces) in enumerate(self._drive):
-                    x, R, c = self._integrate_rigid(body, *starts[k], self.dt, n, self.method,
-                                                    record_every=every, forces=forces)
+                    x, R, c = self._step_rigid(body, starts[k], n, every, forces,
+                                               chunks.done)
                     for lst, v in zip(tracks[k], (x, R, c)):
                         lst.append(v[1:])
                     end = (x[-1], R[-1], c[-1])
                     if n % every:  # a last, unrecorded stretch to the run's end
-                        x, R, c = self._integrate_rigid(body, *end, self.dt, n % every,
-                                                        self.method, record_every=n % every,
-                                                        forces=forces)
+                        x, R, c = self._step_rigid(body, end, n % every, n % every, forces,
+                                                   chunks.done)
                         end = (x[-1], R[-1], c[-1])
                     starts[k] = end
         except KeyboardInterrupt:
@@ -395,3 +438,22 @@ class Simulation:
             self._write_back(fb, *end)
         mujoco.mj_forward(self.model, self.data)
         return done, poses, interrupted
+
+    def _step_rigid(self, body, start, n, every, forces, done):
+        """``n`` drive-mode steps of one body from ``start`` (after ``done`` steps), with
+        the stepper's complaints about ``h`` and a non-finite state said of ``--dt``."""
+        try:
+            x, R, c = self._integrate_rigid(body, *start, self.dt, n, self.method,
+                                            record_every=every, forces=forces)
+        except ValueError as exc:
+            if str(exc).startswith("h:"):
+                raise Diverged(f"--dt: {self.dt:g}: {str(exc)[2:].strip()}") from None
+            raise
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(R)) and np.all(np.isfinite(c))):
+            raise self._diverged(done + n)
+        return x, R, c
+
+    def _diverged(self, by_step: int) -> Diverged:
+        return Diverged(f"--dt: {self.dt:g}: the run diverged before t = {by_step * self.dt:g} "
+                        "(the state is no longer finite); use a smaller --dt or smaller "
+                        "initial velocities")

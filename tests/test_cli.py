@@ -266,19 +266,46 @@ def test_compare_without_matplotlib_says_so(monkeypatch, tmp_path, capsys):
 
 def test_compare_defaults(tmp_path, monkeypatch, capsys):
     from plugin.cli_compare import DEFAULT_METHODS
-    from plugin.simulation import methods
 
     monkeypatch.chdir(tmp_path)
     assert cli.main(["compare", "--duration", "0.05", "--no-rrd", "--no-progress"]) == 0
     captured = capsys.readouterr()
     header = captured.out.splitlines()[0]
-    for m in DEFAULT_METHODS:
-        assert (f"max drift {m}" in header) == (m in methods()), m
-    missing = [m for m in DEFAULT_METHODS if m not in methods()]
-    if missing:  # said plainly, not dropped in silence
-        assert captured.err.startswith(f"clebsch compare: {', '.join(missing)}: not available")
-    else:
-        assert captured.err == ""
+    assert all(f"max drift {m}" in header for m in DEFAULT_METHODS)
+    assert captured.err == ""
+
+
+@pytest.mark.parametrize("model, left_out", [
+    ("kirchhoff_ellipsoid", ["p2-splitting"]),  # not in Clebsch's case
+    # centre of mass off the centre and buoyancy: no splitting, no built-in model
+    ("heavy_ellipsoid", ["mujoco-builtin", "splitting4", "p2-splitting"]),
+])
+def test_compare_defaults_leave_out_what_does_not_apply_and_say_so(model, left_out, tmp_path,
+                                                                   monkeypatch, capsys):
+    from plugin.cli_compare import DEFAULT_METHODS
+
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["compare", "--model", model, "--duration", "0.05", "--no-rrd",
+                     "--no-progress"]) == 0
+    captured = capsys.readouterr()
+    kept = [m for m in DEFAULT_METHODS if m not in left_out]
+    header = captured.out.splitlines()[0]
+    assert [m for m in DEFAULT_METHODS if f"max drift {m}" in header] == kept
+    assert captured.err.strip() == (f"clebsch compare: {', '.join(left_out)} "
+                                    f"{'does' if len(left_out) == 1 else 'do'} not apply to "
+                                    f"{model}; comparing {', '.join(kept)}")
+    # asked for by name, a method that does not apply is an error, not left out
+    assert cli.main(["compare", "--model", model, "--methods", f"mujoco-rk4,{left_out[0]}",
+                     "--duration", "0.05", "--no-rrd", "--no-progress"]) == 2
+    assert capsys.readouterr().err.startswith("clebsch: error: --methods:")
+
+
+def test_compare_refuses_one_file_for_two_outputs(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["compare", "--methods", "mujoco-rk4", "--duration", "0.05",
+                     "--rrd", "a.out", "--png", "a.out", "--no-progress"]) == 2
+    assert "is also the file of --png" in capsys.readouterr().err
+    assert os.listdir(tmp_path) == []
 
 
 def test_values_with_a_leading_minus_reach_their_flag(tmp_path, monkeypatch, capsys):
@@ -312,3 +339,11 @@ def test_simulate_picks_midpoint_for_a_full_mass_matrix_unless_told(tmp_path, mo
     assert cli.main(["simulate", "--model", "heavy_ellipsoid", "--method", "splitting4",
                      "--no-rrd", "--no-progress", "--json", str(out)]) == 2
     assert "diagonal mass matrix" in capsys.readouterr().err and not out.exists()
+
+
+def test_bench_refuses_a_section_given_twice(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert cli.main(["bench", "--only", "invariants, invariants", "--json", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["clebsch: error: --only: section 'invariants' given twice"]
+    assert not out.exists()

@@ -15,7 +15,7 @@ import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
-from plugin import recording
+from plugin import output, recording
 from plugin.progress import Progress, summary_table
 
 
@@ -266,3 +266,68 @@ def test_spawn_opens_the_viewer_on_the_file(monkeypatch, tmp_path):
             break
         time.sleep(0.01)
     assert (tmp_path / "opened").read_text().strip() == str(tmp_path / "a.rrd")
+
+
+# ------------------------------------------------------------------ output paths
+
+
+def test_output_that_is_not_a_regular_file_is_refused(tmp_path):
+    fifo = tmp_path / "pipe.json"
+    os.mkfifo(fifo)
+    with pytest.raises(ValueError, match=r"^--json: .*pipe.json' is not a regular file$"):
+        output.check_writable(fifo, "--json")
+    with pytest.raises(ValueError, match=r"^--rrd: the path is empty$"):
+        output.check_writable("", "--rrd")
+    assert fifo.is_fifo()
+
+
+def test_output_through_a_symbolic_link_writes_its_target(tmp_path):
+    target = tmp_path / "target.json"
+    target.write_text("old")
+    link = tmp_path / "link.json"
+    link.symlink_to(target)
+    output.write_json(output.check_writable(link, "--json"), {"a": 1})
+    assert link.is_symlink() and json.loads(target.read_text()) == {"a": 1}
+
+
+def test_json_output_refuses_nan_instead_of_writing_invalid_json(tmp_path):
+    with pytest.raises(ValueError):
+        output.write_json(tmp_path / "r.json", {"drift": float("nan")})
+    assert os.listdir(tmp_path) == []
+
+
+def test_default_recording_folder_that_is_a_file(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "logs").write_text("")
+    with pytest.raises(ValueError, match=r"^--rrd: the default folder 'logs' is a file here"):
+        recording.recording_path(_args(), "m-x")
+
+
+def test_default_recordings_in_the_same_second_do_not_overwrite(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "logs").mkdir()
+    first = recording.recording_path(_args(), "m-x")
+    first.write_text("")
+    second = recording.recording_path(_args(), "m-x")
+    assert second != first and not second.exists()
+    assert second.parent == first.parent and second.name.startswith("m-x-")
+
+
+def test_simulate_interrupted_after_the_run_still_writes_everything(tmp_path, monkeypatch,
+                                                                      capsys):
+    from plugin import cli, progress
+
+    real = progress.summary_table
+
+    def interrupted(*a, **k):  # Ctrl-C while the summary is printed
+        os.kill(os.getpid(), signal.SIGINT)
+        return real(*a, **k)
+
+    monkeypatch.setattr("plugin.cli_simulate.summary_table", interrupted)
+    rrd, out = tmp_path / "r.rrd", tmp_path / "r.json"
+    rc = cli.main(["simulate", "--duration", "0.1", "--no-progress", "--rrd", str(rrd),
+                   "--json", str(out)])
+    assert rc == 130
+    assert json.loads(out.read_text())["steps"] == 100
+    assert "integrals/energy" in read_rrd(rrd)
+    assert sorted(os.listdir(tmp_path)) == ["r.json", "r.rrd"]

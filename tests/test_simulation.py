@@ -1,6 +1,8 @@
 """plugin.Simulation: force mode, the built-in comparison, drive mode, the CLI."""
 
 import json
+import os
+import signal
 
 import numpy as np
 import pytest
@@ -208,3 +210,90 @@ def test_cli_bad_input_exits_2_with_one_line(args, tmp_path, capsys, monkeypatch
     assert rc == 2, err
     assert len(err.strip().splitlines()) == 1, err
     assert not out.exists()
+
+
+# ------------------------------------------------------------------ runs that cannot be run
+
+
+FAST_SPIN = "3,2,1,10,5,-8"  # far too fast for dt = 0.5: RK4 and MuJoCo blow up
+
+
+@pytest.mark.parametrize("method", ["rk4", "mujoco-rk4", "mujoco-builtin"])
+def test_a_diverging_run_is_refused_naming_dt(method, tmp_path, capsys):
+    out = tmp_path / "run.json"
+    rc, stdout, err = cli(capsys, "--method", method, "--dt", "0.5", "--duration", "10",
+                          "--qvel", FAST_SPIN, "--json", str(out), "--no-progress", "--no-rrd")
+    assert rc == 2 and err.count("\n") == 1 and "--dt: 0.5" in err and "diverged" in err, err
+    assert not out.exists() and stdout == ""
+
+
+def test_a_failing_implicit_step_is_said_of_dt():
+    sim = Simulation("clebsch_ellipsoid", "midpoint", 0.5, qvel=[3, 2, 1, 10, 5, -8])
+    with pytest.raises(ValueError, match=r"^--dt: 0.5: Newton's method .* \(h = 0.5\)"):
+        sim.run(10.0)
+
+
+def test_a_non_finite_keyframe_is_refused(tmp_path):
+    text = (pm.MODELS_DIR / "clebsch_ellipsoid.xml").read_text()
+    start = text.index('<key name="start"')
+    key = text[start:text.index("/>", start) + 2]
+    bad = tmp_path / "nan_start.xml"
+    bad.write_text(text.replace(key, '<key name="start" qvel="nan 0 0 0 0 0"/>'))
+    for method in ("splitting", "mujoco-rk4"):
+        with pytest.raises(ValueError, match=r"--model: .*keyframe 'start'.* not finite"):
+            Simulation(str(bad), method)
+
+
+@pytest.mark.parametrize("dt, duration, every, match", [
+    (1e-300, 0.1, 1, r"--dt: 1e-300 over --duration 0.1 is 1e\+299 steps"),
+    (1e-3, 1e-9, 1, r"--duration: 1e-09 is shorter than one step of --dt 0.001"),
+    (1e-3, 0.1, 1000, r"--record-every: 1000 is more than the 100 steps"),
+    (1e-6, 1e3, 1, r"--record-every: 1 keeps 1000000001 states .* use --record-every \d+"),
+])
+def test_run_sizes_that_cannot_be_meant_are_refused(dt, duration, every, match):
+    sim = Simulation("clebsch_ellipsoid", "splitting", dt)
+    with pytest.raises(ValueError, match=match):
+        sim.run(duration, record_every=every)
+
+
+def test_ctrl_c_after_the_stepping_marks_the_run_interrupted(monkeypatch):
+    sim = Simulation("clebsch_ellipsoid", "splitting", 0.001)
+    real = Simulation._track
+
+    def interrupted(self, *a):
+        os.kill(os.getpid(), signal.SIGINT)
+        return real(self, *a)
+
+    monkeypatch.setattr(Simulation, "_track", interrupted)
+    r = sim.run(0.1)
+    assert r.interrupted and r.steps == 100 and len(r.times) == 101
+    assert r.to_json()["integrals"]["p_sq"]["max_rel_drift"] < 1e-12
+
+
+def test_mujoco_warnings_are_said_once_and_leave_no_log_file(tmp_path, capsys, monkeypatch):
+    import mujoco
+    monkeypatch.chdir(tmp_path)
+    before = mujoco.get_mju_user_warning()
+    rc, _, err = cli(capsys, "--method", "mujoco-rk4", "--dt", "0.5", "--duration", "10",
+                     "--qvel", FAST_SPIN, "--no-progress", "--no-rrd")
+    assert rc == 2 and "diverged" in err and "WARNING" not in err
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    assert mujoco.get_mju_user_warning() is before  # the handler is put back
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["--json", ""], "--json: the path is empty"),
+    (["--json", "same.out", "--rrd", "same.out"], "--rrd: 'same.out' is also the file of --json"),
+    (["--record-every", "10000000000"], "--record-every"),
+])
+def test_cli_output_flags_refused(extra, needle, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rc, _, err = cli(capsys, "--duration", "0.1", "--no-progress", *extra)
+    assert rc == 2 and err.count("\n") == 1 and needle in err, err
+    assert os.listdir(tmp_path) == []
+
+
+def test_debug_after_the_subcommand(capsys):
+    rc, _, err = cli(capsys, "--dt", "0", "--debug")
+    assert rc == 2 and "Traceback" in err and err.strip().splitlines()[-1].startswith(
+        "clebsch: error: --dt")

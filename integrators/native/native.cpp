@@ -15,6 +15,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <stdexcept>
 #include <string>
 #include <thread>
@@ -521,7 +522,9 @@ void check_state(const Array& x0) {
 
 void raise_failure(const Failure& f, double h) {
   if (!f.code) return;
-  const std::string where = " at step " + std::to_string(f.step) + " (h = " + std::to_string(h) + ")";
+  char step_size[32];
+  std::snprintf(step_size, sizeof step_size, "%.6g", h);  // std::to_string prints 1e-7 as 0.000000
+  const std::string where = " at step " + std::to_string(f.step) + " (h = " + step_size + ")";
   if (f.code == 1)
     throw std::invalid_argument("h: the linear system of the implicit step is singular or nearly so" +
                                 where + "; use a smaller |h|");
