@@ -70,6 +70,8 @@ RIGID_METHODS = ("splitting", "splitting4", "kahan", "midpoint", "rk4", "p2-spli
                  "p2-splitting4")
 
 _NATIVE_KIND = {"kahan": "KAHAN", "midpoint": "MIDPOINT", "rk": "RK4"}
+MAX_COUNT = 2**62  # steps and record_every: the native loops count in 64 bits
+MAX_RESULT_BYTES = 8 * 2**30  # recorded states one call may return
 
 
 # -- input checks ---------------------------------------------------------------------
@@ -88,9 +90,30 @@ def _check_run(h, steps, record_every) -> tuple[float, int, int]:
     if not np.isfinite(h) or h == 0.0:
         raise ValueError(f"h: must be finite and nonzero, got {h!r}")
     for name, v, low in (("steps", steps, 0), ("record_every", record_every, 1)):
-        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < low:
-            raise ValueError(f"{name}: expected an integer >= {low}, got {v!r}")
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or not (
+                low <= v <= MAX_COUNT):
+            raise ValueError(f"{name}: expected an integer from {low} to 2**62, got {v!r}")
     return h, int(steps), int(record_every)
+
+
+def _check_size(n_recorded: int, per_state: int) -> None:
+    """Refuse, before any step, a result that would not fit in memory."""
+    size = n_recorded * per_state * 8
+    if size > MAX_RESULT_BYTES:
+        raise ValueError(f"record_every: keeping {n_recorded} states needs "
+                         f"{size / 2**30:.3g} GiB (at most {MAX_RESULT_BYTES / 2**30:g}); "
+                         "record fewer with a larger record_every")
+
+
+def _check_finite(h, every, *arrays) -> None:
+    """A stepper's result must be finite: a state that overflowed is refused, not
+    returned (the step was too large for it)."""
+    for a in arrays:
+        bad = ~np.isfinite(a).reshape(len(a), -1).all(axis=1)
+        if bad.any():
+            k = int(np.argmax(bad)) * every
+            raise ValueError(f"h: the state stopped being finite by step {k} (h = {h:g}); "
+                             "use a smaller |h|")
 
 
 def _check_state(x0, dim: int, name: str = "x0") -> np.ndarray:
@@ -136,7 +159,10 @@ def _check_backend(backend):
 
 def _threads(batch: int, threads: int | None) -> int:
     if threads is not None:
-        return max(1, int(threads))
+        if isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or not (
+                1 <= threads <= 1024):
+            raise ValueError(f"threads: expected an integer from 1 to 1024, got {threads!r}")
+        return int(threads)
     return min(2, os.cpu_count() or 1) if batch >= 16 else 1
 
 
@@ -157,10 +183,18 @@ def integrate(system, x0, h, steps, method, record_every=1, *, backend="auto", t
     h, steps, every = _check_run(h, steps, record_every)
     x = _check_state(x0, system.dim)
     _check_backend(backend)
+    _check_size(1 + steps // every, x.size)
+    out = _integrate(system, spec, method, x, h, steps, every, backend, threads)
+    _check_finite(h, every, out if x.ndim == 1 else out.reshape(len(out), -1))
+    return out
+
+
+def _integrate(system, spec, method, x, h, steps, every, backend, threads):
+    """``integrate`` on checked arguments."""
     if isinstance(system, KirchhoffBody) and spec.kind == "p2":
         nf = _normal_form(system)  # z = sign (s p, M) follows the paper's X(+-a)
-        z = integrate(nf.system, nf.to_paper(x), h, steps, method, every, backend=backend,
-                      threads=threads)
+        z = _integrate(nf.system, spec, method, nf.to_paper(x), h, steps, every, backend,
+                       threads)
         return nf.from_paper(z)
     single = x.ndim == 1
     xb = x[None] if single else x
@@ -270,9 +304,16 @@ def kahan_step(system, x, h, field="X"):
     """One step of Kahan's map of ``system``'s field (``"X"`` or, for the Clebsch
     system, ``"Y"``: the paper's ``phi_X`` and ``phi_Y``; for an ``EulerTop`` the
     paper's Euler-top map), numpy, batched; ``h < 0`` is the inverse map."""
+    if not isinstance(system, (ClebschSystem, EulerTop, KirchhoffBody)):
+        raise ValueError(f"system: {system!r} is not a ClebschSystem, EulerTop or KirchhoffBody")
+    fields = ("X", "Y") if isinstance(system, ClebschSystem) else ("X",)
+    if field not in fields:
+        raise ValueError(f"field: expected one of {fields} for {type(system).__name__}, "
+                         f"got {field!r}")
+    h, _, _ = _check_run(h, 1, 1)
     F, DF = structure.numeric_field(system, field)
     x = _check_state(x, system.dim, "x")
-    return ref.kahan_step(F, DF, x, float(h), ref.affine_part(F, DF, system.dim))
+    return ref.kahan_step(F, DF, x, h, ref.affine_part(F, DF, system.dim))
 
 
 # -- the rigid body with its pose -----------------------------------------------------
@@ -349,6 +390,14 @@ def integrate_rigid(body, x0, R0, r0, h, steps, method, record_every=1, forces=(
     R, r = _check_pose(R0, r0)
     F = _check_forces(forces)
     _check_backend(backend)
+    _check_size(1 + steps // every, 18)
+    out = _integrate_rigid(body, spec, x, R, r, F, h, steps, every, backend)
+    _check_finite(h, every, *out)
+    return out
+
+
+def _integrate_rigid(body, spec, x, R, r, F, h, steps, every, backend):
+    """``integrate_rigid`` on checked arguments."""
     native = _native is not None and backend != "numpy"
     if body.coupled:
         if native:
@@ -377,7 +426,8 @@ def integrate_rigid(body, x0, R0, r0, h, steps, method, record_every=1, forces=(
     if native:
         return _native.cayley_run(_native_kind(spec), x, R, r, form.packed, F, h, steps, every)
     name = _name_of(spec)
-    return _rigid_cayley(lambda y, t: integrate(body, y, t, 1, name, backend=backend)[1],
+    return _rigid_cayley(lambda y, t: _integrate(body, spec, name, y, t, 1, 1, backend,
+                                                 None)[1],
                          lambda y: np.concatenate([form.B * y[:3], form.A * y[3:]]),
                          x, R, r, F, h, steps, every)
 

@@ -27,6 +27,8 @@ class SingularStepError(ValueError):
 
 
 def _solve(Amat: np.ndarray, rhs: np.ndarray, h: float, what: str) -> np.ndarray:
+    if not (np.all(np.isfinite(Amat)) and np.all(np.isfinite(rhs))):  # LAPACK would complain
+        raise SingularStepError(f"h: {what} is not finite at h = {h!r}; use a smaller |h|")
     rcond = 1.0 / np.linalg.cond(Amat)
     if not np.all(rcond > NEAR_SINGULAR):
         raise SingularStepError(

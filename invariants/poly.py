@@ -35,9 +35,9 @@ def rational(value) -> flint.fmpq:
         return flint.fmpq(value)
     if isinstance(value, bool):
         raise TypeError(f"not a number: {value!r}")
-    if isinstance(value, (int, Rational)):
-        f = Fraction(value)
-        return flint.fmpq(f.numerator, f.denominator)
+    if isinstance(value, (int, Rational, np.integer)):
+        f = Fraction(int(value)) if isinstance(value, np.integer) else Fraction(value)
+        return flint.fmpq(int(f.numerator), int(f.denominator))
     if isinstance(value, str):
         f = Fraction(value.strip())
         return flint.fmpq(f.numerator, f.denominator)

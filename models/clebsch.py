@@ -242,7 +242,7 @@ SYMBOLIC = Symbolic(**_symbolic())
 
 
 def _parse_a(a: Sequence) -> tuple:
-    if len(a) != 3:
+    if isinstance(a, (str, bytes)) or not hasattr(a, "__len__") or len(a) != 3:
         raise ValueError(f"a: expected three numbers, got {a!r}")
     try:
         return tuple(poly.rational(v) for v in a)

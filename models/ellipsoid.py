@@ -54,17 +54,25 @@ def added_mass(semi_axes: Sequence[float], density: float) -> tuple[np.ndarray, 
     semi-axes in a fluid of this density, along and about its axes."""
     r = _triple("semi_axes", semi_axes)
     rho = _positive("density", density)
-    k = kappa(r)
-    rV = rho * volume(r)
-    mu = rV * k / (2.0 - k)
-    lam = np.zeros(3)
-    for i in range(3):
-        j, kk = (i + 1) % 3, (i + 2) % 3
-        d = r[j] ** 2 - r[kk] ** 2
-        if d == 0.0:  # a body of revolution about axis i: the fluid does not turn with it
-            continue
-        lam[i] = rV / 5.0 * d**2 * (k[kk] - k[j]) / (2.0 * d + (r[j] ** 2 + r[kk] ** 2)
-                                                    * (k[j] - k[kk]))
+    with np.errstate(all="ignore"):  # out of range: refused below, by name
+        k = kappa(r)
+        rV = rho * volume(r)
+        # 2 - kappa_i written as kappa_j + kappa_k (the kappa sum to 2): no cancellation
+        # for a flat body, where kappa_i -> 2
+        mu = rV * k / (k[[1, 2, 0]] + k[[2, 0, 1]])
+        lam = np.zeros(3)
+        for i in range(3):
+            j, kk = (i + 1) % 3, (i + 2) % 3
+            d = r[j] ** 2 - r[kk] ** 2
+            if d == 0.0:  # a body of revolution about axis i: the fluid does not turn with it
+                continue
+            # the denominator 2 d + (r_j^2 + r_k^2)(kappa_j - kappa_k) with 2 = sum(kappa):
+            # no cancellation for a flat body
+            lam[i] = rV / 5.0 * d**2 * (k[kk] - k[j]) / (
+                k[i] * d + 2.0 * k[j] * r[j] ** 2 - 2.0 * k[kk] * r[kk] ** 2)
+    if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(lam))):
+        raise ValueError(f"semi_axes: {tuple(map(float, r))} with density {rho:g} is beyond "
+                         "the range of double precision (added mass not finite)")
     return mu, lam
 
 

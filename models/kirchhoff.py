@@ -92,9 +92,16 @@ class ClebschParameters:
 
 
 def _positive_triple(name: str, values) -> np.ndarray:
-    arr = np.asarray(values, dtype=float)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ValueError(f"{name}: expected three positive finite numbers, got {values!r}")
+    try:
+        arr = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        arr = np.full(3, np.nan)
+    with np.errstate(divide="ignore", over="ignore"):
+        inverse_finite = np.all(np.isfinite(1.0 / arr)) if arr.shape == (3,) else False
+    if (arr.shape != (3,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0)
+            or not inverse_finite):
+        raise ValueError(f"{name}: expected three positive finite numbers with finite "
+                         f"inverses, got {values!r}")
     return arr
 
 

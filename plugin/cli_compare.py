@@ -138,16 +138,17 @@ def run(args) -> int:
         print(f"clebsch compare: {', '.join(left_out)} {verb} not apply to {args.model}; "
               f"comparing {', '.join(sims)}", file=sys.stderr)
     results = {}
-    for m, sim in sims.items():
-        with Progress(label=m, enabled=not args.no_progress) as bar:
-            try:
-                results[m] = sim.run(args.duration, record_every=args.record_every,
-                                     progress=bar)
-            except Diverged as exc:
-                raise Diverged(f"{exc} ({m})") from None
-        if results[m].interrupted:
-            break
-    with deferred_sigint():  # what ran is reported and written whole, Ctrl-C or not
+    # Ctrl-C stops the method running; what ran is then reported and written whole
+    with deferred_sigint():
+        for m, sim in sims.items():
+            with Progress(label=m, enabled=not args.no_progress) as bar:
+                try:
+                    results[m] = sim.run(args.duration, record_every=args.record_every,
+                                         progress=bar)
+                except Diverged as exc:
+                    raise Diverged(f"{exc} ({m})") from None
+            if results[m].interrupted:
+                break
         print(summary_table(results))
         interrupted = any(r.interrupted for r in results.values())
         if interrupted:

@@ -88,9 +88,10 @@ def run(args) -> int:
     if not args.duration > 0:  # checked by run() too; before the progress line starts
         raise ValueError(f"--duration: expected a positive number, got {args.duration!r}")
     record_every = getattr(args, "record_every", 1)
-    with Progress(label=args.method, enabled=not args.no_progress) as bar:
-        result = sim.run(args.duration, record_every=record_every, progress=bar)
-    with deferred_sigint():  # what ran is reported and written whole, Ctrl-C or not
+    # Ctrl-C stops the stepping; what ran is then reported and written whole
+    with deferred_sigint():
+        with Progress(label=args.method, enabled=not args.no_progress) as bar:
+            result = sim.run(args.duration, record_every=record_every, progress=bar)
         data = result.to_json()
         print(f"{result.model}, {result.method}, dt {result.dt:g}: {result.steps} steps in "
               f"{result.wall_s:.3f} s ({result.steps_per_s:.3g} steps/s)"

@@ -49,19 +49,53 @@ def check_distinct(outputs: list[tuple[str, str | os.PathLike | None]]) -> None:
         seen[key] = flag
 
 
+class _Sigint:
+    """Whether Ctrl-C came: call it."""
+
+    def __init__(self):
+        self.caught = False
+
+    def __call__(self) -> bool:
+        return self.caught
+
+
+_held: _Sigint | None = None  # the flag of the outermost held_sigint block
+
+
+@contextlib.contextmanager
+def held_sigint():
+    """For the block, Ctrl-C sets a flag instead of raising (main thread only); yields
+    the flag, a callable that is true once Ctrl-C came. Nested blocks share the
+    outermost one's flag, so that no Ctrl-C falls between them."""
+    global _held
+    if _held is not None:
+        yield _held
+        return
+    flag = _Sigint()
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+
+    def on_sigint(signum, frame):
+        flag.caught = True
+
+    old = signal.signal(signal.SIGINT, on_sigint)
+    _held = flag
+    try:
+        yield flag
+    finally:
+        _held = None
+        signal.signal(signal.SIGINT, old if old is not None else signal.SIG_DFL)
+
+
 @contextlib.contextmanager
 def deferred_sigint():
-    """Hold Ctrl-C back until the block ends, then raise it (main thread only)."""
-    if threading.current_thread() is not threading.main_thread():
+    """Hold Ctrl-C back until the block ends, then raise it. Inside another held block
+    it is part of that one, and only the outermost raises."""
+    outermost = _held is None
+    with held_sigint() as caught:
         yield
-        return
-    caught = []
-    old = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old if old is not None else signal.SIG_DFL)
-    if caught:
+    if outermost and caught():
         raise KeyboardInterrupt
 
 

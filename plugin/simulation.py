@@ -34,7 +34,7 @@ from scipy.spatial.transform import Rotation
 from models.kirchhoff import KirchhoffBody
 from plugin import callback
 from plugin import models as pm
-from plugin.output import deferred_sigint
+from plugin.output import held_sigint
 
 FORCE_METHODS = {
     "mujoco-euler": mujoco.mjtIntegrator.mjINT_EULER,
@@ -81,14 +81,14 @@ class _Chunks:
     the end. A chunk counts as done when the loop asks for the next one, so an interrupt
     inside a chunk leaves it out."""
 
-    def __init__(self, total, every, progress, size=2000):
-        self.total, self.progress = total, progress
+    def __init__(self, total, every, progress, stop=lambda: False, size=2000):
+        self.total, self.progress, self.stop = total, progress, stop
         self.size = max(every, size // every * every)
         self.done = 0
 
     def __iter__(self):
         last = time.perf_counter()
-        while self.done < self.total:
+        while self.done < self.total and not self.stop():
             n = min(self.size, self.total - self.done)
             yield n
             self.done += n
@@ -335,21 +335,20 @@ class Simulation:
             raise ValueError(f"--record-every: expected a positive integer, got {record_every!r}")
         total = self._steps(duration, every)
         step_fn = self._run_drive if self._drive is not None else self._run_mujoco
-        t0 = time.perf_counter()
-        done, poses, interrupted = step_fn(total, every, progress)
-        wall = time.perf_counter() - t0
-        try:  # the run is done: a Ctrl-C now only marks it interrupted
-            with deferred_sigint():
-                n = len(poses[0][0])
-                times = np.arange(n) * every * self.dt
-                several = len(self.bodies) > 1
-                integrals, tracks = {}, {}
-                for fb, (x, R, c) in zip(self.bodies, poses):
-                    tracks[fb.name] = self._track(fb, x, R, c)
-                    for k, v in self._integrals(fb, x, R, c).items():
-                        integrals[f"{fb.name}/{k}" if several else k] = v
-        except KeyboardInterrupt:
-            interrupted = True
+        # Ctrl-C ends the stepping at the next chunk; what ran is then processed whole
+        with held_sigint() as sigint:
+            t0 = time.perf_counter()
+            done, poses, interrupted = step_fn(total, every, progress, sigint)
+            wall = time.perf_counter() - t0
+            n = len(poses[0][0])
+            times = np.arange(n) * every * self.dt
+            several = len(self.bodies) > 1
+            integrals, tracks = {}, {}
+            for fb, (x, R, c) in zip(self.bodies, poses):
+                tracks[fb.name] = self._track(fb, x, R, c)
+                for k, v in self._integrals(fb, x, R, c).items():
+                    integrals[f"{fb.name}/{k}" if several else k] = v
+        interrupted = interrupted or sigint()
         return SimulationResult(
             model=self.name, method=self.method, dt=self.dt, steps=done, wall_s=wall,
             steps_per_s=done / wall if wall > 0 else float("inf"), interrupted=interrupted,
@@ -377,13 +376,13 @@ class Simulation:
                              f"GiB; use --record-every {least} or more")
         return total
 
-    def _run_mujoco(self, total, every, progress):
+    def _run_mujoco(self, total, every, progress, stop):
         m, d = self.model, self.data
         state = np.empty(mujoco.mj_stateSize(m, _STATE))
         mujoco.mj_getState(m, d, state, _STATE)
         nq = m.nq
         rows = [state[None].copy()]
-        chunks, interrupted = _Chunks(total, every, progress), False
+        chunks, interrupted = _Chunks(total, every, progress, stop), False
         try:
             for n in chunks:
                 out = rollout.rollout(m, d, state[None], nstep=n)[0][0]
@@ -404,14 +403,14 @@ class Simulation:
                                         qvel[:, fb.dof:fb.dof + 6]) for fb in self.bodies]
         return done, poses, interrupted
 
-    def _run_drive(self, total, every, progress):
+    def _run_drive(self, total, every, progress, stop):
         starts = []
         for fb, _, _ in self._drive:
             x, R, c = self._pose_and_impulse(fb, self.data.qpos[None, fb.qpos:fb.qpos + 7],
                                              self.data.qvel[None, fb.dof:fb.dof + 6])
             starts.append((x[0], R[0], c[0]))
         tracks = [([s[0][None]], [s[1][None]], [s[2][None]]) for s in starts]
-        chunks, interrupted = _Chunks(total, every, progress), False
+        chunks, interrupted = _Chunks(total, every, progress, stop), False
         try:
             for n in chunks:
                 for k, (_, body, forces) in enumerate(self._drive):
@@ -446,11 +445,11 @@ class Simulation:
             x, R, c = self._integrate_rigid(body, *start, self.dt, n, self.method,
                                             record_every=every, forces=forces)
         except ValueError as exc:
+            if str(exc).startswith("h: the state stopped being finite"):
+                raise self._diverged(done + n) from None
             if str(exc).startswith("h:"):
                 raise Diverged(f"--dt: {self.dt:g}: {str(exc)[2:].strip()}") from None
             raise
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(R)) and np.all(np.isfinite(c))):
-            raise self._diverged(done + n)
         return x, R, c
 
     def _diverged(self, by_step: int) -> Diverged:

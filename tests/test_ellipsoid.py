@@ -160,3 +160,18 @@ def test_written_model_has_the_bodys_mass_inertia_and_velocity():
     np.testing.assert_allclose(m.key_qvel[0], [1, 2, 3, 4, 5, 6])
     np.testing.assert_allclose(m.geom_size[0], [0.3, 0.2, 0.1])
     assert m.opt.density == 0
+
+
+@pytest.mark.parametrize("thickness", [1e-3, 1e-8, 1e-16, 1e-100])
+def test_flat_ellipsoid_tends_to_lambs_disc(thickness):
+    # Lamb, Hydrodynamics sec. 373: a disc of radius a, broadside 8/3 rho a^3, turning
+    # about a diameter 16/45 rho a^5; an ellipsoid of thickness t differs by O(t / a)
+    mu, lam = E.added_mass((thickness, 1.0, 1.0), 1.0)
+    tol = 2 * thickness
+    assert mu[0] == pytest.approx(8 / 3, rel=tol) and lam[1] == pytest.approx(16 / 45, rel=tol)
+    assert lam[0] == 0.0 and lam[2] == pytest.approx(lam[1], rel=1e-14) and mu[1] < 1e-2
+
+
+def test_added_mass_beyond_double_precision_is_refused():
+    with pytest.raises(ValueError, match="^semi_axes:"):
+        E.added_mass((1e200, 1e200, 1e200), 1.0)

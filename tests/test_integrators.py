@@ -250,6 +250,50 @@ def test_bad_input_names_the_argument(kwargs, name):
         integrate(**args)
 
 
+@pytest.mark.parametrize("kwargs,name", [
+    (dict(steps=2**64), "steps"), (dict(record_every=2**63), "record_every"),
+    (dict(steps=10**12), "record_every"),  # 4e4 GiB of states: refused before any step
+    (dict(threads=0), "threads"), (dict(threads="2"), "threads"),
+])
+def test_sizes_that_cannot_run_name_the_argument(kwargs, name):
+    args = dict(system=CL, x0=X0, h=0.01, steps=3, method="kahan") | kwargs
+    with pytest.raises(ValueError, match=f"^{name}:"):
+        integrate(**args)
+
+
+@pytest.mark.parametrize("backend", ["native", "numpy"])
+@pytest.mark.parametrize("method, h, scale", [
+    ("rk4", 0.5, 10.0), ("p2-splitting", 2.0, 1.0), ("splitting", 1e300, 1.0),
+    ("kahan", 1e300, 1e10), ("midpoint", 1e300, 1e10),
+])
+def test_a_state_that_overflows_is_refused_not_returned(method, h, scale, backend):
+    with np.errstate(all="ignore"):
+        with pytest.raises(ValueError, match=r"^h: .*(finite|singular).*use a smaller \|h\|"):
+            integrate(CL, scale * X0, h, 200, method, backend=backend)
+
+
+@pytest.mark.parametrize("backend", ["auto", "numpy"])
+def test_a_rigid_state_that_overflows_is_refused(backend):
+    body = KirchhoffBody([1.0, 2.0, 3.0], [1.0, 2.0, 3.0])
+    with np.errstate(all="ignore"):
+        with pytest.raises(ValueError, match=r"^h: the state stopped being finite by step \d+"):
+            integrators.integrate_rigid(body, 100 * X0, np.eye(3), np.zeros(3), 2.0, 100, "rk4",
+                                        backend=backend)
+
+
+def test_kahan_step_checks_its_field_and_step():
+    assert np.allclose(integrators.kahan_step(CL, X0, 0.1, "Y"), integrate(CL, X0, 0.1, 1,
+                                                                            "kahan-y")[1])
+    for field in ("y", "Z"):  # not taken for X
+        with pytest.raises(ValueError, match="^field:"):
+            integrators.kahan_step(CL, X0, 0.1, field)
+    with pytest.raises(ValueError, match="^field:"):
+        integrators.kahan_step(TOP, Y0, 0.1, "Y")
+    for h in (np.inf, "0.1", 0.0):
+        with pytest.raises(ValueError, match="^h:"):
+            integrators.kahan_step(CL, X0, h)
+
+
 @pytest.mark.parametrize("method", ["p2-splitting", "p2-splitting4", "kahan-y", "y-splitting"])
 def test_clebsch_only_methods_refuse_other_systems(method):
     body = KirchhoffBody([1.0, 2.0, 3.0], [4.0, 5.0, 7.0])

@@ -233,3 +233,20 @@ def test_coupled_body_has_no_diagonal_coefficients_and_bad_matrices_are_refused(
                       (np.full((6, 6), np.nan), "finite")):
         with pytest.raises(ValueError, match=f"^mass_matrix: .*{what}"):
             KirchhoffBody.from_mass_matrix(bad)
+
+
+@pytest.mark.parametrize("a", ["123", 5, None, (1, 2)])
+def test_clebsch_parameters_must_be_three_numbers(a):
+    with pytest.raises(ValueError, match="^a:"):
+        ClebschSystem(a=a)
+
+
+def test_clebsch_parameters_from_a_numpy_array():
+    same = ClebschSystem(a=(1, 2, 3)).a
+    assert np.array_equal(ClebschSystem(a=np.array([1, 2, 3])).a, same)
+
+
+@pytest.mark.parametrize("J", [[1e-320, 2, 3], ["a", 2, 3]])
+def test_body_inertias_with_no_finite_inverse_are_refused(J):
+    with pytest.raises(ValueError, match="^J:"):
+        KirchhoffBody(J=J, m=[1, 2, 3])

@@ -331,3 +331,47 @@ def test_simulate_interrupted_after_the_run_still_writes_everything(tmp_path, mo
     assert json.loads(out.read_text())["steps"] == 100
     assert "integrals/energy" in read_rrd(rrd)
     assert sorted(os.listdir(tmp_path)) == ["r.json", "r.rrd"]
+
+
+@pytest.mark.parametrize("module, owner, name", [
+    ("plugin.simulation", "Simulation", "_pose_and_impulse"),  # just after the stepping
+    ("plugin.recording", None, "log_run"),                     # while the recording is written
+])
+def test_ctrl_c_anywhere_after_the_start_keeps_every_output(module, owner, name, tmp_path,
+                                                            monkeypatch, capsys):
+    import importlib
+
+    from plugin import cli
+
+    target = importlib.import_module(module)
+    target = getattr(target, owner) if owner else target
+    real = getattr(target, name)
+    calls = []
+
+    def interrupted(*a, **k):
+        if not calls:
+            os.kill(os.getpid(), signal.SIGINT)
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(target, name, interrupted)
+    rrd, out = tmp_path / "r.rrd", tmp_path / "r.json"
+    rc = cli.main(["simulate", "--method", "mujoco-rk4", "--duration", "0.1", "--no-progress",
+                   "--rrd", str(rrd), "--json", str(out)])
+    assert rc == 130 and calls
+    assert json.loads(out.read_text())["steps"] > 0
+    assert "integrals/energy" in read_rrd(rrd)
+    assert sorted(os.listdir(tmp_path)) == ["r.json", "r.rrd"]
+    assert "interrupted" in capsys.readouterr().err
+
+
+def test_nested_deferral_raises_once_at_the_outermost_end():
+    done = []
+    with pytest.raises(KeyboardInterrupt):
+        with output.deferred_sigint():
+            with output.deferred_sigint():
+                os.kill(os.getpid(), signal.SIGINT)
+                done.append("inner")
+            done.append("outer")  # the inner block's end does not raise
+    assert done == ["inner", "outer"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

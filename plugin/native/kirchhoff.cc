@@ -96,11 +96,13 @@ void EllipsoidAddedMass(const double r[3], double density, double mu[3], double 
   }
   for (int i = 0; i < 3; i++) {
     int j = (i + 1) % 3, l = (i + 2) % 3;
-    mu[i] = rv * k[i] / (2 - k[i]);
+    // 2 - k_i = k_j + k_l and 2 dd + (s_j + s_l)(k_j - k_l) rewritten with 2 = sum(k):
+    // no cancellation for a flat body (k_i -> 2)
+    mu[i] = rv * k[i] / (k[j] + k[l]);
     double dd = s[j] - s[l];
     // a body of revolution about axis i does not set the fluid turning about it
     lambda[i] = dd == 0 ? 0
-                        : rv / 5 * dd * dd * (k[l] - k[j]) / (2 * dd + (s[j] + s[l]) * (k[j] - k[l]));
+                        : rv / 5 * dd * dd * (k[l] - k[j]) / (k[i] * dd + 2 * k[j] * s[j] - 2 * k[l] * s[l]);
   }
 }
 
