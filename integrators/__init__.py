@@ -109,6 +109,10 @@ def _check_finite(h, every, *arrays) -> None:
     """A stepper's result must be finite: a state that overflowed is refused, not
     returned (the step was too large for it)."""
     for a in arrays:
+        with np.errstate(over="ignore", invalid="ignore"):
+            total = np.sum(a)
+        if np.isfinite(total):  # the fast common case; the sum of finite entries overflows
+            continue            # only when they are huge: then look row by row
         bad = ~np.isfinite(a).reshape(len(a), -1).all(axis=1)
         if bad.any():
             k = int(np.argmax(bad)) * every
