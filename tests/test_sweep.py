@@ -294,16 +294,24 @@ def test_cli_existing_results_need_resume(tmp_path, capsys):
     assert out.read_bytes() == before
 
 
-def test_cli_unreachable_scheduler_fails_fast_naming_it(tmp_path, capsys, monkeypatch):
+@pytest.mark.parametrize("address, seconds, needle", [
+    ("tcp://127.0.0.1:9", 10, "'tcp://127.0.0.1:9' did not answer"),  # nothing listens
+    ("http://127.0.0.1:8786", 1, "'http://127.0.0.1:8786' is not an address of a Dask "
+                                 "scheduler (unknown address scheme 'http'"),
+])
+def test_cli_scheduler_that_cannot_be_reached_fails_fast_naming_it(address, seconds, needle,
+                                                                    tmp_path, capsys,
+                                                                    monkeypatch):
     pytest.importorskip("distributed")
     monkeypatch.setattr(sweep, "DASK_CONNECT_TIMEOUT_S", 1)
     spec = write(tmp_path / "s.json", base_spec())
     out = tmp_path / "r.jsonl"
     start = time.monotonic()
     code, err = _run_cli(["sweep", "--spec", str(spec), "--out", str(out),
-                          "--scheduler", "tcp://127.0.0.1:9"], capsys)
-    assert time.monotonic() - start < 10
-    assert code == 2 and len(err) == 1 and "tcp://127.0.0.1:9" in err[0]
+                          "--scheduler", address], capsys)
+    assert time.monotonic() - start < seconds
+    assert code == 2 and len(err) == 1 and err[0].startswith("clebsch: error: --scheduler: ")
+    assert needle in err[0]
     assert not out.exists()
 
 
@@ -383,20 +391,6 @@ def test_cli_server_speaking_another_protocol_is_not_a_scheduler(tmp_path, capsy
     assert code == 2 and len(err) == 1
     assert f"--scheduler: {address!r} did not answer as a Dask scheduler within 1 s" in err[0]
     assert out.read_bytes() == before
-
-
-def test_cli_scheduler_that_is_not_an_address_is_refused_at_once(tmp_path, capsys):
-    pytest.importorskip("distributed")
-    spec = write(tmp_path / "s.json", base_spec())
-    out = tmp_path / "r.jsonl"
-    start = time.monotonic()
-    code, err = _run_cli(["sweep", "--spec", str(spec), "--out", str(out),
-                          "--scheduler", "http://127.0.0.1:8786"], capsys)
-    assert time.monotonic() - start < 1
-    assert code == 2 and len(err) == 1
-    assert ("--scheduler: 'http://127.0.0.1:8786' is not an address of a Dask scheduler "
-            "(unknown address scheme 'http'") in err[0]
-    assert not out.exists()
 
 
 # ------------------------------------------------------------------ running cells
