@@ -207,6 +207,8 @@ def _integrate(system, spec, method, x, h, steps, every, backend, threads):
 
     if spec.kind == "dop853":
         out = ref.dop853(system.X, xb, times)
+    elif spec.kind == "mpmath" and len(xb) == 0:
+        out = np.empty((nrec, 0, system.dim))
     elif spec.kind == "mpmath":
         terms = structure.quadratic_terms(structure.exact_field(system))
         out = np.array([[[float(v) for v in s] for s in ref.taylor_reference(terms, xi, times)]
@@ -323,13 +325,20 @@ def kahan_step(system, x, h, field="X"):
 # -- the rigid body with its pose -----------------------------------------------------
 
 
+def _as_floats(name: str, value, what: str) -> np.ndarray:
+    try:
+        return np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected {what}, got {value!r}") from None
+
+
 def _check_pose(R0, r0):
-    R = np.array(R0, dtype=float)
+    R = _as_floats("R0", R0, "a finite 3x3 rotation matrix")
     if R.shape != (3, 3) or not np.all(np.isfinite(R)):
         raise ValueError(f"R0: expected a finite 3x3 rotation matrix, got shape {R.shape}")
     if np.max(np.abs(R.T @ R - np.eye(3))) > 1e-9 or np.linalg.det(R) <= 0:
         raise ValueError("R0: not a rotation matrix (R^T R != I or det R <= 0)")
-    r = np.array(r0, dtype=float)
+    r = _as_floats("r0", r0, "three finite numbers")
     if r.shape != (3,) or not np.all(np.isfinite(r)):
         raise ValueError(f"r0: expected three finite numbers, got {r0!r}")
     return R, r

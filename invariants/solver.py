@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import reduce
@@ -91,6 +92,23 @@ def _basis_tensor(tensor: str, n: int, R, slot, exps) -> Tensor:
     return Tensor(p, q, n, R, comps)
 
 
+def _check_flows(flows) -> None:
+    """A non-empty list of fields, each a list of polynomials on one ring, of one size."""
+    if isinstance(flows, (str, bytes)) or not isinstance(flows, Sequence) or not flows:
+        raise ValueError("flows: expected a non-empty list of fields (lists of fmpq_mpoly)")
+    ring = None
+    for i, F in enumerate(flows):
+        if isinstance(F, (str, bytes)) or not isinstance(F, Sequence) or not F or not all(
+                isinstance(f, flint.fmpq_mpoly) for f in F):
+            raise ValueError(f"flows[{i}]: expected a list of fmpq_mpoly, got {F!r}"[:200])
+        if len(F) != len(flows[0]):
+            raise ValueError(f"flows[{i}]: {len(F)} components, but flows[0] has "
+                             f"{len(flows[0])}")
+        ring = F[0].context() if ring is None else ring
+        if any(f.context() != ring for f in F):
+            raise ValueError(f"flows[{i}]: polynomials on different rings")
+
+
 def _integer_field(F: Sequence[poly.Poly]) -> list[poly.Poly]:
     """``c F`` with the smallest positive ``c`` making every coefficient an integer."""
     dens = [int(c.q) for f in F for c in f.coeffs()]
@@ -119,10 +137,10 @@ def solve(flows: Sequence[Sequence[poly.Poly]], tensor: str, degree: int,
     entries are homogeneous polynomials of degree ``degree`` (flows: lists of
     ``fmpq_mpoly`` in ``n`` variables, over a ring with exactly ``n`` generators)."""
     _type(tensor)
-    if not flows:
-        raise ValueError("flows: at least one flow is needed")
-    if not isinstance(degree, int) or degree < 0:
+    _check_flows(flows)
+    if isinstance(degree, bool) or not isinstance(degree, numbers.Integral) or degree < 0:
         raise ValueError(f"degree: must be a non-negative integer, got {degree!r}")
+    degree = int(degree)
     n = len(flows[0]) if n is None else n
     R = flows[0][0].context()
     if R.nvars() != n:

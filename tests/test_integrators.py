@@ -325,3 +325,9 @@ def test_p2_splitting_of_a_physical_clebsch_body(mu):
 def test_not_a_system():
     with pytest.raises(ValueError, match="^system:"):
         integrate(object(), X0, 0.1, 3, "rk4")
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_an_empty_batch_gives_an_empty_result(method):
+    out = integrate(CL, np.zeros((0, 6)), 0.01, 4, method, record_every=2)
+    assert out.shape == (3, 0, 6)

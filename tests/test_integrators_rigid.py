@@ -295,3 +295,9 @@ def test_native_cayley_refuses_a_failed_step_by_name():
             with pytest.raises(ValueError, match="^h: Newton's method for the midpoint rule "
                                                  "did not converge"):
                 integrate_rigid(body, 40.0 * X0, R0, r0, 100.0, 3, "midpoint", backend=backend)
+
+
+def test_pose_that_is_not_numbers_names_its_argument():
+    for R0, r0, name in (("I", np.zeros(3), "R0"), (np.eye(3), ["x", 0, 0], "r0")):
+        with pytest.raises(ValueError, match=f"^{name}:"):
+            integrate_rigid(BODY, X0, R0, r0, 0.01, 1, "rk4")

@@ -4,6 +4,7 @@ answers, and the ``clebsch invariants`` command."""
 import json
 
 import flint
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -24,7 +25,7 @@ from invariants.tensor import (
     tensor_product,
     wedge,
 )
-from models import EulerTop
+from models import ClebschSystem, EulerTop
 from plugin import cli
 
 N = 3
@@ -280,3 +281,23 @@ def test_cli_bad_input_exits_2_without_output(run_cli, tmp_path, capsys, args, f
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and flag in err[0]
     assert not out.exists()
+
+
+@pytest.mark.parametrize("flows, match", [
+    ([[]], r"^flows\[0\]: expected a list of fmpq_mpoly"),
+    ("X", r"^flows: expected a non-empty list"),
+    ([], r"^flows: expected a non-empty list"),
+    ([["abc"]], r"^flows\[0\]: expected a list of fmpq_mpoly"),
+])
+def test_solve_refuses_malformed_flows(flows, match):
+    with pytest.raises(ValueError, match=match):
+        solver.solve(flows, "bivector", 1)
+
+
+def test_solve_names_flows_of_different_sizes_and_takes_numpy_degrees():
+    X = ClebschSystem().exact_X
+    with pytest.raises(ValueError, match=r"^flows\[1\]: 3 components, but flows\[0\] has 6"):
+        solver.solve([X, X[:3]], "scalar", 2)
+    with pytest.raises(ValueError, match="^degree:"):
+        solver.solve([X], "scalar", True)
+    assert solver.solve([X], "scalar", np.int64(2)).dimension == 4  # f1..f4
