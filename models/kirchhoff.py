@@ -17,6 +17,7 @@ form follow ``CONVENTIONS.md`` sec. 2.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -287,9 +288,12 @@ class KirchhoffBody:
     def from_normal_form(cls, a: Sequence[float], mu: float, lam: float) -> KirchhoffBody:
         """The physical body with ``J_i = 1/a_i`` and ``1/m_i = lam + mu a_j a_k``."""
         a = _positive_triple("a", a)
+        for name, v in (("mu", mu), ("lam", lam)):
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not np.isfinite(v):
+                raise ValueError(f"{name}: expected a finite number, got {v!r}")
         u = np.array([a[1] * a[2], a[0] * a[2], a[0] * a[1]])
         inv_m = lam + mu * u
-        if np.any(inv_m <= 0):
+        if not np.all(inv_m > 0):
             raise ValueError(f"lam, mu: lam + mu a_j a_k = {inv_m.tolist()} must be positive")
         return cls(1.0 / a, 1.0 / inv_m)
 

@@ -250,3 +250,10 @@ def test_clebsch_parameters_from_a_numpy_array():
 def test_body_inertias_with_no_finite_inverse_are_refused(J):
     with pytest.raises(ValueError, match="^J:"):
         KirchhoffBody(J=J, m=[1, 2, 3])
+
+
+@pytest.mark.parametrize("mu, lam, name", [(float("nan"), 0.6, "mu"), (-0.2, float("inf"), "lam"),
+                                           ("x", 0.6, "mu")])
+def test_normal_form_parameters_are_named(mu, lam, name):
+    with pytest.raises(ValueError, match=f"^{name}:"):
+        KirchhoffBody.from_normal_form([2.0, 1.25, 0.77], mu=mu, lam=lam)
