@@ -22,7 +22,7 @@ import numpy as np
 
 from integrators import reference as ref
 from integrators import structure, tables
-from integrators.reference import SingularStepError
+from integrators.reference import NonFiniteStateError, SingularStepError
 from models.clebsch import ClebschSystem
 from models.euler_top import EulerTop
 from models.kirchhoff import KirchhoffBody
@@ -32,8 +32,8 @@ try:
 except ImportError:  # pragma: no cover - the source tree without a build
     _native = None
 
-__all__ = ["METHODS", "SPECS", "MethodSpec", "SingularStepError", "integrate",
-           "integrate_rigid", "kahan_step", "RIGID_METHODS"]
+__all__ = ["METHODS", "SPECS", "MethodSpec", "NonFiniteStateError", "SingularStepError",
+           "integrate", "integrate_rigid", "kahan_step", "RIGID_METHODS"]
 
 
 @dataclass(frozen=True)
@@ -116,8 +116,8 @@ def _check_finite(h, every, *arrays) -> None:
         bad = ~np.isfinite(a).reshape(len(a), -1).all(axis=1)
         if bad.any():
             k = int(np.argmax(bad)) * every
-            raise ValueError(f"h: the state stopped being finite by step {k} (h = {h:g}); "
-                             "use a smaller |h|")
+            raise NonFiniteStateError(f"h: the state stopped being finite by step {k} "
+                                      f"(h = {h:g}); use a smaller |h|")
 
 
 def _check_state(x0, dim: int, name: str = "x0") -> np.ndarray:
@@ -189,7 +189,7 @@ def integrate(system, x0, h, steps, method, record_every=1, *, backend="auto", t
     _check_backend(backend)
     _check_size(1 + steps // every, x.size)
     out = _integrate(system, spec, method, x, h, steps, every, backend, threads)
-    _check_finite(h, every, out if x.ndim == 1 else out.reshape(len(out), -1))
+    _check_finite(h, every, out)
     return out
 
 

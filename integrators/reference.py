@@ -26,6 +26,10 @@ class SingularStepError(ValueError):
     """The linear system of an implicit step is singular or nearly so."""
 
 
+class NonFiniteStateError(ValueError):
+    """A stepper's state overflowed: the step was too large for it."""
+
+
 def _solve(Amat: np.ndarray, rhs: np.ndarray, h: float, what: str) -> np.ndarray:
     if not (np.all(np.isfinite(Amat)) and np.all(np.isfinite(rhs))):  # LAPACK would complain
         raise SingularStepError(f"h: {what} is not finite at h = {h!r}; use a smaller |h|")

@@ -221,7 +221,7 @@ def _kernel(A: list[list[int]], ncols: int) -> list[list[flint.fmpq]]:
             continue
         free = [j for j in range(ncols) if j not in set(pivots)]
         entries = [[int(R[i, j]) for j in free] for i in range(rank)]  # only these are needed
-        residues = entries if residues is None else _crt(residues, modulus, entries, prime)
+        residues = entries if residues is None else crt(residues, modulus, entries, prime)
         modulus *= prime
         vectors = _lift(residues, modulus, pivots, free, ncols)
         if vectors is not None and _verify(Z, vectors):
@@ -239,7 +239,8 @@ def _pivots(R, rank: int, ncols: int) -> tuple[int, ...]:
     return tuple(piv)
 
 
-def _crt(old, m1: int, new, m2: int):
+def crt(old, m1: int, new, m2: int):
+    """Rows of entries ``x`` with ``x = old mod m1`` and ``x = new mod m2``."""
     inv = pow(m1, -1, m2)
     return [[a + m1 * (((b - a) * inv) % m2) for a, b in zip(ra, rb)] for ra, rb in zip(old, new)]
 

@@ -45,6 +45,7 @@ import numpy as np
 
 from invariants import poly
 from invariants.maps import RationalMap
+from invariants.solver import crt
 
 #: a Mersenne prime: exact linear algebra in one machine word
 PRIME = 2**61 - 1
@@ -78,12 +79,6 @@ def good_reduction(phi: RationalMap, p: int) -> bool:
 
 class UnluckyPrime(ArithmeticError):
     """The computation mod p degenerated (a pivot or an inverse vanished mod p)."""
-
-
-def _crt(residues: list, modulus: int, new: list, p: int) -> list:
-    """Entries ``x`` with ``x = residues mod modulus`` and ``x = new mod p``."""
-    inv = pow(modulus, -1, p)
-    return [a + modulus * ((b - a) * inv % p) for a, b in zip(residues, new)]
 
 
 def _check_points(dim: int, count: int, seed: int) -> list:
@@ -134,7 +129,7 @@ def _multimodular(run, lift, accept, start: int, max_primes: int, phi=None):
         g = groups.get(key)
         if g is None:
             g = groups[key] = [info, 1, [[0] * len(v) for v in vectors], [], None]
-        g[2] = [_crt(a, g[1], [int(x) for x in b], p) for a, b in zip(g[2], vectors)]
+        g[2] = crt(g[2], g[1], [[int(x) for x in b] for b in vectors], p)
         g[1] *= p
         g[3].append(p)
         try:

@@ -97,10 +97,10 @@ def _positive_triple(name: str, values) -> np.ndarray:
         arr = np.asarray(values, dtype=float)
     except (TypeError, ValueError):
         arr = np.full(3, np.nan)
-    with np.errstate(divide="ignore", over="ignore"):
-        inverse_finite = np.all(np.isfinite(1.0 / arr)) if arr.shape == (3,) else False
-    if (arr.shape != (3,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0)
-            or not inverse_finite):
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+        ok = (arr.shape == (3,) and np.all(arr > 0) and np.all(np.isfinite(arr))
+              and np.all(np.isfinite(1.0 / arr)))
+    if not ok:
         raise ValueError(f"{name}: expected three positive finite numbers with finite "
                          f"inverses, got {values!r}")
     return arr

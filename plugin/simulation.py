@@ -441,12 +441,14 @@ class Simulation:
     def _step_rigid(self, body, start, n, every, forces, done):
         """``n`` drive-mode steps of one body from ``start`` (after ``done`` steps), with
         the stepper's complaints about ``h`` and a non-finite state said of ``--dt``."""
+        from integrators import NonFiniteStateError
+
         try:
             x, R, c = self._integrate_rigid(body, *start, self.dt, n, self.method,
                                             record_every=every, forces=forces)
+        except NonFiniteStateError:
+            raise self._diverged(done + n) from None
         except ValueError as exc:
-            if str(exc).startswith("h: the state stopped being finite"):
-                raise self._diverged(done + n) from None
             if str(exc).startswith("h:"):
                 raise Diverged(f"--dt: {self.dt:g}: {str(exc)[2:].strip()}") from None
             raise

@@ -501,7 +501,8 @@ def test_search_survives_unlucky_primes_and_tall_eps(eps):
     # of the height of eps^2 (1 + eps^2 q form, as in the continuum-limit test)
     heights = [max(abs(c.p), c.q) for r in found.ratios
                for c in (*r.numerator, *r.denominator)]
-    assert max(heights) >= poly.rational(eps).q or max(heights) >= poly.rational(eps).p
+    e = poly.rational(eps)
+    assert max(heights) >= max(abs(e.p), e.q)
 
 
 def test_clebsch_search_with_eps_equal_to_the_prime():

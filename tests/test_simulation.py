@@ -233,7 +233,8 @@ def test_a_failing_implicit_step_is_said_of_dt():
         sim.run(10.0)
 
 
-def test_a_non_finite_keyframe_is_refused(tmp_path):
+def test_a_non_finite_keyframe_is_refused(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs the NaN in XML to MUJOCO_LOG.TXT here
     text = (pm.MODELS_DIR / "clebsch_ellipsoid.xml").read_text()
     start = text.index('<key name="start"')
     key = text[start:text.index("/>", start) + 2]
