@@ -13,7 +13,7 @@
   <option timestep="0.001" gravity="0.0 0.0 0.0" density="0" viscosity="0"/>
   <worldbody>
     <light pos="0 0 4" dir="0 0 -1"/>
-    <body name="ellipsoid" pos="0.0 0.0 1.0">
+    <body name="ellipsoid" pos="0.0 0.0 1.0" simple="false">
       <freejoint name="ellipsoid"/>
       <inertial pos="0.0 0.0 0.0" mass="20.106192982974676" diaginertia="0.42687071703162865 0.2 0.6"/>
       <geom type="ellipsoid" size="0.3 0.2 0.1" contype="0" conaffinity="0" rgba="0.85 0.55 0.2 1.0"/>

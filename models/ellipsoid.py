@@ -1,7 +1,7 @@
 """Ellipsoids in an ideal fluid: added mass, Clebsch's condition, a designer, MJCF.
 
 Added mass and inertia follow Lamb (Hydrodynamics, sec. 114) and Tuckerman (1925)
-as written in ``CONVENTIONS.md`` sec. 3, with the shape integrals ``kappa_i`` as
+as written in ``docs/conventions.md`` sec. 3, with the shape integrals ``kappa_i`` as
 Carlson's symmetric integral ``R_D``. Body and fluid together have total inertias
 ``J_i = I_i + lambda_i`` and total masses ``m_i = m + mu_i`` about the centre of
 the ellipsoid, along its axes (when the centre of mass is the centre).
@@ -119,7 +119,7 @@ def clebsch_inertia(semi_axes, density, mass, inertia) -> np.ndarray:
     """The body inertias that make the motion in the fluid Clebsch-integrable.
 
     ``inertia`` gives two principal inertias and ``None`` for the third; the third is
-    the one putting the three points ``(J_i, 1/m_i)`` on a line (CONVENTIONS sec. 2).
+    the one putting the three points ``(J_i, 1/m_i)`` on a line (docs/conventions.md sec. 2).
     Refuses when no physical inertia does: none or many solutions, a non-positive
     inertia, one breaking the triangle inequality ``I_i <= I_j + I_k``, or inertias no
     mass distribution inside the ellipsoid has (:func:`hull_load` above 1).
@@ -190,7 +190,9 @@ def write_mjcf(model_name: str, bodies: Sequence[EllipsoidBody], density: float,
                buoyancy: bool = False, gravity=(0.0, 0.0, 0.0), timestep: float = 0.001,
                comment: str = "") -> str:
     """An MJCF model of free ellipsoids moved by the ``clebsch.kirchhoff`` plugin (one
-    instance ``fluid``), with a keyframe ``start`` holding the initial velocities."""
+    instance ``fluid``), with a keyframe ``start`` holding the initial velocities. The
+    bodies are not ``simple``: MuJoCo's mass matrix must keep room for the fluid's
+    inertia."""
     rho = _positive("density", density)
     g = _triple("gravity", gravity, positive=False)
     if not bodies:
@@ -219,7 +221,7 @@ def write_mjcf(model_name: str, bodies: Sequence[EllipsoidBody], density: float,
         if qvel.shape != (6,) or not np.all(np.isfinite(qvel)):
             raise ValueError(f"{b.name}: qvel: expected six finite numbers, got {b.qvel!r}")
         lines += [
-            f"    <body name={quoteattr(b.name)} pos=\"{_fmt(b.pos)}\">",
+            f"    <body name={quoteattr(b.name)} pos=\"{_fmt(b.pos)}\" simple=\"false\">",
             f"      <freejoint name={quoteattr(b.name)}/>",
             f'      <inertial pos="{_fmt(b.com)}" mass="{_positive("mass", b.mass)!r}" '
             f'diaginertia="{_fmt(inertia)}"/>',

@@ -12,7 +12,7 @@ one, symbolic in ``A_i = 1/J_i``, ``B_i = 1/m_i`` (:data:`SYMBOLIC_FIELD`), and 
 6x6 mass matrix, symbolic in its 21 entries: :data:`SYMBOLIC_GENERAL_FIELD`), the energy of a
 body whose centre of mass is off the reference point or whose axes are turned
 (:meth:`KirchhoffBody.from_mass_matrix`). Clebsch's case and the map to the paper's normal
-form follow ``CONVENTIONS.md`` sec. 2.
+form follow ``docs/conventions.md`` sec. 2.
 """
 
 from __future__ import annotations
@@ -265,7 +265,7 @@ class KirchhoffBody:
 
     # the paper's normal form -----------------------------------------------------------
     def normal_form(self) -> NormalForm:
-        """The linear map onto the paper's normal form (CONVENTIONS sec. 2, both signs
+        """The linear map onto the paper's normal form (docs/conventions.md sec. 2, both signs
         of ``mu``): ``z = -(s p, M)`` onto ``ClebschSystem(a)`` when ``mu < 0``, and
         ``z = (s p, M)`` onto ``ClebschSystem(-a)`` when ``mu > 0``, with ``a = 1/J``
         and ``s = sqrt(|mu|)``. (``X(-a)`` is Kirchhoff's flow with ``B_i = +a_j a_k``

@@ -1,7 +1,9 @@
 """``clebsch bench --only plugin``: the cost of a step with the native plugin, with the
 Python callback and with MuJoCo's built-in ellipsoid fluid model, on the same model and
 integrator (RK4), stepped by ``mujoco.rollout`` so that no Python runs per step (except
-inside the Python callback, which is what it measures)."""
+inside the Python callback, which is what it measures). Then a chain of ten ellipsoids
+(a free root, nine hinges): the plugin's share of its step, against the same chain with
+no fluid."""
 
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ from plugin import callback
 from plugin import models as pm
 
 MODEL = "clebsch_ellipsoid"
+CHAIN_LINKS = 10
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
@@ -34,6 +37,22 @@ def _us_per_step(model, nstep: int, repeats: int) -> float:
     return best / nstep * 1e6
 
 
+def chain_mjcf(links: int) -> str:
+    """Ellipsoids nose to tail in water, the first on a free joint, each next on a hinge
+    (about z and y in turn) at the tail of the one before."""
+    body = ""
+    for k in reversed(range(links)):
+        joint = "<freejoint/>" if k == 0 else \
+            f'<joint type="hinge" axis="{"0 0 1" if k % 2 else "0 1 0"}"/>'
+        body = (f'<body name="link{k}" pos="{-0.3 if k else 0} 0 {0 if k else 1}">{joint}'
+                '<geom type="ellipsoid" size="0.15 0.06 0.04" pos="-0.15 0 0" density="1000" '
+                f'contype="0" conaffinity="0"/><plugin instance="fluid"/>{body}</body>')
+    return ('<mujoco><extension><plugin plugin="clebsch.kirchhoff"><instance name="fluid">'
+            '<config key="density" value="1000"/></instance></plugin></extension>'
+            '<option timestep="0.001" gravity="0 0 0" density="0"/>'
+            f'<worldbody>{body}</worldbody></mujoco>')
+
+
 def run(args) -> dict:
     quick = getattr(args, "quick", False)
     nstep, repeats = (2000, 2) if quick else (20000, 5)
@@ -47,11 +66,20 @@ def run(args) -> dict:
                                                  [fb.name for fb in bodies]), path)
     native_us = _us_per_step(native, nstep, repeats)
     builtin_us = _us_per_step(builtin, nstep, repeats)
-    with callback.installed(bodies):
+    with callback.installed(bodies, bare):
         python_us = _us_per_step(bare, max(200, nstep // 10), max(1, repeats // 2))
+
+    chain = mujoco.MjSpec.from_string(chain_mjcf(CHAIN_LINKS))
+    chain.add_key(qvel=np.linspace(0.3, 1.0, 6 + CHAIN_LINKS - 1))
+    with_fluid = chain.compile()
+    rigid = pm.without_plugin(chain).compile()
+    chain_us = _us_per_step(with_fluid, nstep // 4, repeats)
+    rigid_us = _us_per_step(rigid, nstep // 4, repeats)
     return {"plugin": {"native_us_per_step": native_us, "python_us_per_step": python_us,
                        "builtin_us_per_step": builtin_us,
-                       "native_over_builtin": native_us / builtin_us}}
+                       "native_over_builtin": native_us / builtin_us,
+                       "chain_us_per_step": chain_us, "chain_rigid_us_per_step": rigid_us,
+                       "chain_plugin_share": 1 - rigid_us / chain_us}}
 
 
 def table(result) -> str:
@@ -62,4 +90,8 @@ def table(result) -> str:
         f"  python callback  {r['python_us_per_step']:9.3f}",
         f"  mujoco built-in  {r['builtin_us_per_step']:9.3f}",
         f"  native / built-in {r['native_over_builtin']:8.3f}   (target <= 1.3)",
+        f"chain of {CHAIN_LINKS} ellipsoids (free root, hinges, RK4): microseconds per step",
+        f"  with the plugin  {r['chain_us_per_step']:9.3f}",
+        f"  no fluid         {r['chain_rigid_us_per_step']:9.3f}",
+        f"  plugin's share   {r['chain_plugin_share']:9.1%}",
     ])

@@ -62,9 +62,16 @@ def register(sub):
 
 
 def _simulation(model, method, dt, qvel):
-    """The simulation; with no ``--method``, the default splitting, or midpoint (said on
-    stderr) for a model whose bodies have a full mass matrix, which no splitting drives."""
-    from plugin.simulation import COUPLED_DEFAULT, NeedsDiagonalEnergy, Simulation
+    """The simulation; with no ``--method``, the default splitting, or (said on stderr)
+    midpoint for a model whose bodies have a full mass matrix, which no splitting drives,
+    and MuJoCo's RK4 for a model that only force mode runs (jointed bodies, actuators)."""
+    from plugin.simulation import (
+        COUPLED_DEFAULT,
+        SYSTEM_DEFAULT,
+        NeedsDiagonalEnergy,
+        NeedsForceMode,
+        Simulation,
+    )
 
     if method is not None:
         return Simulation(model, method, dt, qvel=qvel)
@@ -75,6 +82,10 @@ def _simulation(model, method, dt, qvel):
               f"{DEFAULT_METHOD} cannot drive; using --method {COUPLED_DEFAULT}",
               file=sys.stderr)
         return Simulation(model, COUPLED_DEFAULT, dt, qvel=qvel)
+    except NeedsForceMode as exc:
+        print(f"clebsch simulate: {model}: {exc.reason}, which only force mode runs; using "
+              f"--method {SYSTEM_DEFAULT}", file=sys.stderr)
+        return Simulation(model, SYSTEM_DEFAULT, dt, qvel=qvel)
 
 
 def run(args) -> int:

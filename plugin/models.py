@@ -7,6 +7,7 @@ from pathlib import Path
 import mujoco
 
 import models
+from plugin import PLUGIN_NAME
 
 #: the folder of the ready models (installed with the ``models`` package)
 MODELS_DIR = Path(models.__file__).resolve().parent
@@ -31,12 +32,32 @@ def resolve(name_or_path: str) -> Path:
 
 
 def load_spec(path: Path) -> mujoco.MjSpec:
+    """The MJCF file as a spec, every body of the plugin made not ``simple`` (see
+    :func:`with_room_for_fluid`)."""
     try:
-        return mujoco.MjSpec.from_file(str(path))
+        return with_room_for_fluid(mujoco.MjSpec.from_file(str(path)))
     except PermissionError as exc:
         raise ValueError(f"--model: cannot read {str(path)!r}: {exc.strerror}") from None
     except ValueError as exc:
         raise ValueError(f"--model: {str(path)!r}: {_one_line(exc)}") from None
+
+
+def _plugin_bodies(spec: mujoco.MjSpec):
+    ours = {p.name for p in spec.plugins if p.plugin_name == PLUGIN_NAME}
+    for body in spec.bodies:
+        plugin = body.plugin
+        if plugin.active and (plugin.plugin_name == PLUGIN_NAME or (
+                plugin.plugin_name == "" and plugin.name in ours)):
+            yield body
+
+
+def with_room_for_fluid(spec: mujoco.MjSpec) -> mujoco.MjSpec:
+    """``simple="false"`` on every body of the plugin (in place): MuJoCo keeps a diagonal
+    mass matrix for a "simple" body, which leaves no room for the fluid's inertia (the
+    plugin refuses such a body when the MJCF is loaded without this)."""
+    for body in _plugin_bodies(spec):
+        body.simple = 0
+    return spec
 
 
 def compile_spec(spec: mujoco.MjSpec, path: Path) -> mujoco.MjModel:
@@ -57,11 +78,10 @@ def _one_line(exc: Exception) -> str:
 
 def without_plugin(spec: mujoco.MjSpec) -> mujoco.MjSpec:
     """The same model with every ``clebsch.kirchhoff`` instance removed (in place)."""
-    for body in spec.bodies:
-        if body.plugin.active and body.plugin.plugin_name in ("", "clebsch.kirchhoff"):
-            body.plugin.active = False
+    for body in list(_plugin_bodies(spec)):
+        body.plugin.active = False
     for inst in list(spec.plugins):
-        if inst.plugin_name == "clebsch.kirchhoff":
+        if inst.plugin_name == PLUGIN_NAME:
             spec.delete(inst)
     return spec
 

@@ -1,7 +1,9 @@
-"""Step a model of free ellipsoids in an ideal fluid and report its physical integrals.
+"""Step a model of ellipsoids in an ideal fluid and report its physical integrals.
 
 Force mode (``mujoco-euler``, ``mujoco-implicitfast``, ``mujoco-rk4``): MuJoCo
-integrates, the native ``clebsch.kirchhoff`` plugin supplies the exact fluid wrench.
+integrates, the native ``clebsch.kirchhoff`` plugin puts the fluid's inertia into the
+mass matrix and its velocity-dependent forces into the passive forces. Any model: free
+bodies, jointed bodies, several bodies of one tree, actuators and contacts.
 ``mujoco-builtin``: MuJoCo's own ellipsoid fluid model on the same bodies, no plugin
 (RK4; the comparison). Drive mode (a stepper of ``integrators.RIGID_METHODS``): the
 stepper advances ``(p, M, R, x)`` of each body, the state is written back to
@@ -9,14 +11,18 @@ stepper advances ``(p, M, R, x)`` of each body, the state is written back to
 of mass is off the ellipsoid's centre, or whose principal axes are turned from the
 ellipsoid's, has a full 6x6 mass matrix about the centre
 (``KirchhoffBody.from_mass_matrix``): drive mode steps it with ``kahan``, ``midpoint`` or
-``rk4``; the splittings refuse it.
+``rk4``; the splittings refuse it. Drive mode moves lone free bodies with no actuator:
+a model with jointed fluid bodies or actuators runs in force mode only.
 
 Integrals (names are a contract): ``p_sq``, ``p_dot_M``, ``impulse_world``,
 ``angular_impulse_world`` (only without external force), ``energy`` (kinetic of body
 and fluid, plus potential under gravity), ``clebsch_F4`` (bodies meeting Clebsch's
 condition, without external force). Under forces whose sum vanishes (a neutrally buoyant
 body) ``impulse_world`` is reported beside ``energy``. With several bodies each is named
-``<body>/<NAME>``.
+``<body>/<NAME>``. A model whose fluid bodies are jointed, or that has actuators, reports
+the whole system's ``energy`` (bodies and fluid, kinetic plus the potential of gravity,
+springs and buoyancy), and without gravity or actuators its ``impulse_world`` and
+``angular_impulse_world`` (bodies plus fluid).
 """
 
 from __future__ import annotations
@@ -44,10 +50,22 @@ FORCE_METHODS = {
 BUILTIN = "mujoco-builtin"
 #: the drive-mode method for bodies with a full mass matrix when none is asked for
 COUPLED_DEFAULT = "midpoint"
+#: the method for a model that only force mode runs, when none is asked for
+SYSTEM_DEFAULT = "mujoco-rk4"
 
 
 class NeedsDiagonalEnergy(ValueError):
     """A splitting asked to drive a body whose mass matrix is not diagonal."""
+
+
+class NeedsForceMode(ValueError):
+    """A drive-mode stepper asked to run a model with jointed fluid bodies or actuators
+    (``reason`` says which)."""
+
+    def __init__(self, method: str, reason: str):
+        self.reason = reason
+        super().__init__(f"--method: {method} drives lone free bodies with no actuator, but "
+                         f"this model has {reason}: use {', '.join(FORCE_METHODS)} or {BUILTIN}")
 
 
 class Diverged(ValueError):
@@ -209,17 +227,37 @@ class Simulation:
                                                  "start") >= 0:
             mujoco.mj_resetDataKeyframe(self.model, self.data, mujoco.mj_name2id(
                 self.model, mujoco.mjtObj.mjOBJ_KEY, "start"))
+        self.system = self._system_reason()
         if qvel is not None:
+            if self.system:
+                raise ValueError(f"--qvel: sets the free joint of lone free bodies, but this "
+                                 f"model has {self.system}; set qvel in its keyframe 'start'")
             for fb in self.bodies:
                 self.data.qvel[fb.dof:fb.dof + 6] = qvel
         mujoco.mj_forward(self.model, self.data)
         if not (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))):
             raise ValueError(f"--model: {str(self.path)!r}: the initial state (keyframe "
                              "'start') is not finite")
-        self._drive = None if method in FORCE_METHODS or method == BUILTIN else \
-            self._drive_setup()
+        force_mode = method in FORCE_METHODS or method == BUILTIN
+        if self.system and not force_mode:
+            raise NeedsForceMode(method, self.system)
+        self._drive = None if force_mode else self._drive_setup()
 
     # -- set-up ---------------------------------------------------------------------------
+    def _system_reason(self) -> str:
+        """Why the bodies are not lone free bodies the integrals of one body describe
+        (empty when they are)."""
+        m = self.model
+        for fb in self.bodies:
+            if not fb.free:
+                return f"body {fb.name!r} moved by joints other than one free joint"
+            tree = np.flatnonzero((m.body_rootid == m.body_rootid[fb.body]) & (m.body_dofnum > 0))
+            if len(tree) > 1:
+                return f"body {fb.name!r} carrying jointed bodies"
+        if m.nu:
+            return f"{m.nu} actuator{'s' if m.nu > 1 else ''}"
+        return ""
+
     def _builtin_model(self):
         densities = {fb.density for fb in self.bodies}
         if len(densities) != 1 or any(fb.buoyancy for fb in self.bodies):
@@ -319,6 +357,47 @@ class Simulation:
         out["angular_impulse_world"] = np.einsum("nij,nj->ni", R, L) + np.cross(c, p_w)
         return out
 
+    def _system_track(self, qpos, qvel):
+        """Poses of every body and the integrals of the whole system along recorded
+        states: the bodies' from MuJoCo, the fluid's from each ellipsoid's twist and its
+        added mass (the same for the plugin and for MuJoCo's built-in fluid model)."""
+        m, d = self.model, mujoco.MjData(self.model)
+        n = len(qpos)
+        poses = [(np.empty((n, 6)), np.empty((n, 3, 3)), np.empty((n, 3))) for _ in self.bodies]
+        energy, impulse, angular = np.empty(n), np.empty((n, 3)), np.empty((n, 3))
+        Mq = np.empty(m.nv)
+        total_mass = m.body_subtreemass[0]
+        for i in range(n):
+            d.qpos[:], d.qvel[:] = qpos[i], qvel[i]
+            mujoco.mj_forward(m, d)
+            mujoco.mj_makeM(m, d)  # the bodies' own; the fluid's is added below
+            mujoco.mj_mulM(m, d, Mq, d.qvel)
+            mujoco.mj_energyPos(m, d)
+            mujoco.mj_subtreeVel(m, d)
+            p = total_mass * d.subtree_linvel[0]
+            # MuJoCo's potential counts every body's whole weight; gravcomp takes some away
+            energy[i] = 0.5 * Mq @ d.qvel + d.energy[0] + m.body_gravcomp * m.body_mass @ (
+                d.xipos @ self.gravity)
+            impulse[i] = p
+            angular[i] = d.subtree_angmom[0] + np.cross(d.subtree_com[0], p)
+            for fb, (x, R, c) in zip(self.bodies, poses):
+                R_wb = d.xmat[fb.body].reshape(3, 3)
+                R[i] = R_wb @ fb.rot
+                c[i] = d.xpos[fb.body] + R_wb @ fb.centre
+                nu = callback.jacobian(fb, m, d) @ d.qvel
+                x[i] = fb.total @ nu
+                fluid = fb.added * nu  # the fluid's impulse; the body's is in p above
+                energy[i] += 0.5 * fluid @ nu
+                P_w = R[i] @ fluid[:3]
+                impulse[i] += P_w
+                angular[i] += R[i] @ fluid[3:] + np.cross(c[i], P_w)
+                if fb.buoyancy:
+                    energy[i] += fb.density * fb.volume * (self.gravity @ c[i])
+        integrals = {"energy": energy}
+        if not np.any(self.gravity) and not m.nu:
+            integrals.update(impulse_world=impulse, angular_impulse_world=angular)
+        return poses, integrals
+
     def _track(self, fb, x, R, c) -> BodyTrack:
         return BodyTrack(
             semi_axes=fb.semi_axes.copy(), position=c,
@@ -340,12 +419,18 @@ class Simulation:
             t0 = time.perf_counter()
             done, poses, interrupted = step_fn(total, every, progress, sigint)
             wall = time.perf_counter() - t0
+            if self.system:
+                poses, integrals = self._system_track(*poses)
             n = len(poses[0][0])
             times = np.arange(n) * every * self.dt
             several = len(self.bodies) > 1
-            integrals, tracks = {}, {}
+            tracks = {}
+            if not self.system:
+                integrals = {}
             for fb, (x, R, c) in zip(self.bodies, poses):
                 tracks[fb.name] = self._track(fb, x, R, c)
+                if self.system:
+                    continue
                 for k, v in self._integrals(fb, x, R, c).items():
                     integrals[f"{fb.name}/{k}" if several else k] = v
         interrupted = interrupted or sigint()
@@ -381,11 +466,12 @@ class Simulation:
         state = np.empty(mujoco.mj_stateSize(m, _STATE))
         mujoco.mj_getState(m, d, state, _STATE)
         nq = m.nq
+        control = d.ctrl[None, None].copy() if m.nu else None  # the keyframe's, held
         rows = [state[None].copy()]
         chunks, interrupted = _Chunks(total, every, progress, stop), False
         try:
             for n in chunks:
-                out = rollout.rollout(m, d, state[None], nstep=n)[0][0]
+                out = rollout.rollout(m, d, state[None], control=control, nstep=n)[0][0]
                 if any(d.warning[w].number for w in _UNSTABLE) or not np.all(np.isfinite(out)):
                     raise self._diverged(chunks.done + n)
                 # out[j] is the state after step j + 1 of the chunk: keep the multiples of
@@ -399,6 +485,8 @@ class Simulation:
         mujoco.mj_forward(m, d)
         states = np.concatenate(rows)
         qpos, qvel = states[:, 1:1 + nq], states[:, 1 + nq:1 + nq + m.nv]
+        if self.system:
+            return done, (qpos, qvel), interrupted
         poses = [self._pose_and_impulse(fb, qpos[:, fb.qpos:fb.qpos + 7],
                                         qvel[:, fb.dof:fb.dof + 6]) for fb in self.bodies]
         return done, poses, interrupted

@@ -43,25 +43,18 @@ def offset_body(name="b", instance="fluid", **kw):
 def random_state(m, d, seed):
     rng = np.random.default_rng(seed)
     for j in range(m.njnt):
-        q = m.jnt_qposadr[j]
-        d.qpos[q:q + 3] = rng.normal(size=3)
-        quat = rng.normal(size=4)
-        d.qpos[q + 3:q + 7] = quat / np.linalg.norm(quat)
+        q, kind = m.jnt_qposadr[j], int(m.jnt_type[j])
+        if kind == mujoco.mjtJoint.mjJNT_FREE:
+            d.qpos[q:q + 3] = rng.normal(size=3)
+            q += 3
+        if kind in (int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_BALL)):
+            quat = rng.normal(size=4)
+            d.qpos[q:q + 4] = quat / np.linalg.norm(quat)
+        else:
+            d.qpos[q] = rng.normal()
     d.qvel[:] = rng.normal(size=m.nv) * 2
     d.xfrc_applied[1:] = rng.normal(size=(m.nbody - 1, 6))
     d.qfrc_applied[:] = rng.normal(size=m.nv)
-
-
-def native_and_python(xml, seed):
-    m = mujoco.MjModel.from_xml_string(xml)
-    d = mujoco.MjData(m)
-    random_state(m, d, seed)
-    mujoco.mj_forward(m, d)
-    bodies = callback.fluid_bodies(m)
-    python = np.zeros(m.nv)
-    for fb in bodies:
-        python[fb.dof:fb.dof + 6] = callback.fluid_wrench(fb, m, d)
-    return d.qfrc_passive.copy(), python
 
 
 XMLS = {
@@ -75,27 +68,69 @@ XMLS = {
 }
 
 
-@pytest.mark.parametrize("name", [*XMLS, "clebsch_ellipsoid", "heavy_ellipsoid"])
-def test_native_equals_python_reference(name):
-    xml = XMLS[name] if name in XMLS else pm.resolve(name).read_text()
-    for seed in range(3):
-        native, python = native_and_python(xml, seed)
-        assert np.max(np.abs(native - python)) <= 1e-12 * np.max(np.abs(python))
+def chain_xml(joints, option='gravity="0 0 -9.81"'):
+    """Ellipsoids in a chain: the first on ``joints[0]`` in the world, each next one on
+    the next joint in the one before, offset and turned, every one in the fluid."""
+    body = ""
+    for k, joint in reversed(list(enumerate(joints))):
+        body = (f'<body name="l{k}" pos="{0.4 if k else 0} 0.05 {0 if k else 1}" '
+                f'quat="0.9 0.1 -0.2 0.3">{joint}'
+                f'<inertial pos="0.03 -0.02 0.01" quat="0.8 0.2 0.1 -0.3" mass="{3 + k}" '
+                f'diaginertia="0.05 0.07 0.09"/>'
+                f'<geom type="ellipsoid" size="0.2 0.1 0.07" pos="0.1 0 0.02" '
+                f'quat="0.95 0 0.2 0.1" contype="0" conaffinity="0"/>'
+                f'<plugin instance="fluid"/>{body}</body>')
+    return model_xml([body], option=option)
 
 
-def test_python_callback_through_mujoco_equals_native():
-    path = pm.resolve("kirchhoff_ellipsoid")
-    m = pm.compile_spec(pm.load_spec(path), path)
-    bare = pm.compile_spec(pm.without_plugin(pm.load_spec(path)), path)
+ARTICULATED = {
+    "hinges": chain_xml(["<freejoint/>", '<joint type="hinge" axis="0 0 1"/>',
+                         '<joint type="hinge" axis="0.3 1 0"/>']),
+    "slide_ball": chain_xml(['<joint type="slide" axis="1 0 0.2"/>', '<joint type="ball"/>']),
+    "fixed_root": chain_xml(['<joint type="hinge" axis="0 1 0"/>',
+                             '<joint type="slide" axis="0 0 1"/><joint type="hinge"/>']),
+}
+
+
+def native_and_python(xml, seed):
+    """The same state through MuJoCo's pipeline with the native plugin and, in the same
+    model without it, with the Python reference as the passive callback."""
+    m = mujoco.MjModel.from_xml_string(xml)
+    bare = pm.compile_spec(pm.without_plugin(mujoco.MjSpec.from_string(xml)), "model")
     assert bare.nplugin == 0
     d, e = mujoco.MjData(m), mujoco.MjData(bare)
-    random_state(m, d, 5)
+    random_state(m, d, seed)
     e.qpos[:], e.qvel[:] = d.qpos, d.qvel
     e.xfrc_applied[:], e.qfrc_applied[:] = d.xfrc_applied, d.qfrc_applied
     mujoco.mj_forward(m, d)
-    with callback.installed(callback.fluid_bodies(m)):
+    with callback.installed(callback.fluid_bodies(m), bare):
         mujoco.mj_forward(bare, e)
-    np.testing.assert_allclose(e.qfrc_passive, d.qfrc_passive, rtol=1e-12, atol=0)
+    return d, e
+
+
+@pytest.mark.parametrize("name", [*XMLS, *ARTICULATED, "clebsch_ellipsoid", "heavy_ellipsoid"])
+def test_native_equals_python_reference(name):
+    """Mass matrix, passive force and acceleration: the native plugin (MuJoCo's cdof and
+    cdof_dot) against the Python reference (mj_jac and mj_jacDot)."""
+    xml = {**XMLS, **ARTICULATED}.get(name) or pm.resolve(name).read_text()
+    for seed in range(3):
+        d, e = native_and_python(xml, seed)
+        for field in ("M", "qfrc_passive", "qacc"):
+            native, python = getattr(d, field), getattr(e, field)
+            assert np.max(np.abs(native - python)) <= 1e-12 * np.max(np.abs(python)), field
+
+
+@pytest.mark.parametrize("name", ["two_instances", "hinges"])
+def test_invweight0_is_body_plus_fluid(name):
+    xml = {**XMLS, **ARTICULATED}[name]
+    m = mujoco.MjModel.from_xml_string(xml)
+    bare = pm.compile_spec(pm.without_plugin(mujoco.MjSpec.from_string(xml)), "model")
+    expected = callback.invweight0(callback.fluid_bodies(m), bare)
+    for field, values in expected.items():
+        np.testing.assert_allclose(getattr(m, field), values, rtol=1e-12, atol=0)
+        # the fluid makes every body that moves heavier, never lighter
+        assert np.all(getattr(m, field) <= getattr(bare, field) * (1 + 1e-12))
+    assert np.all(m.body_invweight0[1:, 0] < bare.body_invweight0[1:, 0])
 
 
 def test_wrench_is_exact_kirchhoff_acceleration():
@@ -121,8 +156,10 @@ def test_wrench_is_exact_kirchhoff_acceleration():
 
 
 BAD = {
-    "no free joint": (model_xml([offset_body().replace("<freejoint/>", '<joint type="ball"/>')]),
-                      "body 'b'.*free joint"),
+    "welded to the world": (model_xml([offset_body().replace("<freejoint/>", "")]),
+                            "body 'b'.*welded to the world.*give it a joint"),
+    "simple body": (model_xml([offset_body(ipos="0 0 0", iquat="1 0 0 0")]),
+                    "body 'b'.*diagonal mass matrix.*add simple=\"false\" to <body name=\"b\">"),
     "no ellipsoid": (model_xml([offset_body().replace('type="ellipsoid"', 'type="sphere"')]),
                      "body 'b'.*exactly one ellipsoid geom, found 0"),
     "zero density": (model_xml([offset_body()], instances=(("fluid", 0.0, "false"),)),
@@ -143,12 +180,23 @@ def test_bad_configuration_refused_at_compile(case):
         mujoco.MjModel.from_xml_string(xml)
 
 
-def test_non_positive_semi_axis_refused_at_init(tmp_path, monkeypatch):
-    # MuJoCo's compiler refuses such a size itself; an edit after compiling reaches
-    # the plugin, which refuses at mj_makeData (MuJoCo's error, the warning names the body)
+def _no_semi_axis(m):
+    m.geom_size[0, 1] = 0.0
+
+
+def _sleep(m):
+    m.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
+
+
+@pytest.mark.parametrize("edit, message", [(_no_semi_axis, "semi-axes must be positive"),
+                                           (_sleep, "sleeping islands are not supported")])
+def test_edited_model_refused_at_init(edit, message, tmp_path, monkeypatch):
+    # MuJoCo's compiler refuses a zero size itself, and compiles with sleep off; an edit
+    # after compiling reaches the plugin, which refuses at mj_makeData (MuJoCo's error,
+    # the warning names the body or the instance)
     monkeypatch.chdir(tmp_path)  # MuJoCo's default log file
     m = mujoco.MjModel.from_xml_string(XMLS["offset"])
-    m.geom_size[0, 1] = 0.0
+    edit(m)
     seen = []
     mujoco.set_mju_user_warning(seen.append)
     try:
@@ -156,10 +204,12 @@ def test_non_positive_semi_axis_refused_at_init(tmp_path, monkeypatch):
             mujoco.MjData(m)
     finally:
         mujoco.set_mju_user_warning(None)
-    assert any("body 'b'" in s and "semi-axes must be positive" in s for s in seen)
+    assert any("clebsch.kirchhoff" in s or "body 'b'" in s for s in seen), seen
+    assert any(message in s for s in seen), seen
 
 
-@pytest.mark.parametrize("case", ["no free joint", "no ellipsoid", "double counting"])
+@pytest.mark.parametrize("case", ["welded to the world", "no ellipsoid",
+                                  "double counting"])
 def test_bad_configuration_refused_by_simulation_and_cli(case, tmp_path, capsys):
     xml, match = BAD[case]
     path = tmp_path / "bad.xml"
@@ -248,6 +298,9 @@ def test_bench_section_reports_its_keys():
     from plugin import bench_plugin
     result = bench_plugin.run(SimpleNamespace(quick=True))
     assert set(result["plugin"]) == {"native_us_per_step", "python_us_per_step",
-                                     "builtin_us_per_step", "native_over_builtin"}
+                                     "builtin_us_per_step", "native_over_builtin",
+                                     "chain_us_per_step", "chain_rigid_us_per_step",
+                                     "chain_plugin_share"}
     assert all(v > 0 for v in result["plugin"].values())
+    assert result["plugin"]["chain_plugin_share"] < 1
     assert "native / built-in" in bench_plugin.table(result)

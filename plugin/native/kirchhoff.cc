@@ -40,16 +40,8 @@ void Cross(double res[3], const double a[3], const double b[3]) {
   res[2] = a[0] * b[1] - a[1] * b[0];
 }
 
-// res = mat * vec for a 6x6 row-major matrix.
-void Mul6(double res[6], const double mat[36], const double vec[6]) {
-  for (int i = 0; i < 6; i++) {
-    double s = 0;
-    for (int j = 0; j < 6; j++) s += mat[6 * i + j] * vec[j];
-    res[i] = s;
-  }
-}
-
-// Kirchhoff's gyroscopic terms for the impulse P = mat nu: (P x w, L x w + P x v).
+// Kirchhoff's gyroscopic terms of the impulse (P, L) for the twist (v, w):
+// (P x w, L x w + P x v).
 void Gyro(double res[6], const double impulse[6], const double nu[6]) {
   double a[3], b[3];
   Cross(res, impulse, nu + 3);
@@ -106,6 +98,23 @@ void EllipsoidAddedMass(const double r[3], double density, double mu[3], double 
   }
 }
 
+
+namespace {
+
+// The instances of clebsch.kirchhoff in m, ascending (the first one does the work).
+std::vector<int> Instances(const mjModel* m, int instance) {
+  std::vector<int> out;
+  for (int i = 0; i < m->nplugin; i++) {
+    if (m->plugin[i] == m->plugin[instance]) out.push_back(i);
+  }
+  return out;
+}
+
+// Set while the plugin makes a scratch mjData of its own model: its instances stay empty.
+thread_local bool scratch_data = false;
+
+}  // namespace
+
 std::unique_ptr<Kirchhoff> Kirchhoff::Create(const mjModel* m, int instance) {
   const char* iname = mj_id2name(m, mjOBJ_PLUGIN, instance);
   std::string who = std::string("clebsch.kirchhoff instance '") + (iname ? iname : "") + "'";
@@ -150,7 +159,18 @@ std::unique_ptr<Kirchhoff> Kirchhoff::Create(const mjModel* m, int instance) {
 
   if ((m->opt.disableflags & mjDSBL_SPRING) && (m->opt.disableflags & mjDSBL_DAMPER)) {
     mju_warning("%s: passive forces are disabled (spring and damper flags), so the fluid "
-                "wrench would never act", who.c_str());
+                "would never act", who.c_str());
+    return nullptr;
+  }
+  // both build or reorder the mass matrix before the passive stage, where the fluid's
+  // inertia is added
+  if (m->opt.enableflags & mjENBL_SLEEP) {
+    mju_warning("%s: sleeping islands are not supported (the sleep flag is on)", who.c_str());
+    return nullptr;
+  }
+  if (m->nflex > 0) {
+    mju_warning("%s: models with flexes are not supported (their implicit metric is built "
+                "from the mass matrix before the fluid's inertia is added)", who.c_str());
     return nullptr;
   }
 
@@ -161,10 +181,6 @@ std::unique_ptr<Kirchhoff> Kirchhoff::Create(const mjModel* m, int instance) {
     std::string body = std::string("body '") + (bname ? bname : std::to_string(b).c_str()) + "'";
     const char* msg = body.c_str();
 
-    if (m->body_jntnum[b] != 1 || m->jnt_type[m->body_jntadr[b]] != mjJNT_FREE) {
-      mju_warning("%s: clebsch.kirchhoff needs a free joint as the body's only joint", msg);
-      return nullptr;
-    }
     int geom = -1, nellipsoid = 0;
     for (int g = m->body_geomadr[b]; g < m->body_geomadr[b] + m->body_geomnum[b]; g++) {
       if (m->geom_type[g] == mjGEOM_ELLIPSOID) {
@@ -188,20 +204,13 @@ std::unique_ptr<Kirchhoff> Kirchhoff::Create(const mjModel* m, int instance) {
                   "(double counting); set <option density=\"0\"/>", msg, m->opt.density);
       return nullptr;
     }
-    if (!(m->body_mass[b] > 0)) {
-      mju_warning("%s: clebsch.kirchhoff needs a positive body mass", msg);
-      return nullptr;
-    }
 
     FluidBody fb;
     fb.body = b;
     fb.geom = geom;
-    fb.dof = m->jnt_dofadr[m->body_jntadr[b]];
-    fb.mass = m->body_mass[b];
     fb.volume = 4.0 / 3.0 * kPi * r[0] * r[1] * r[2];
     mju_copy3(fb.centre, m->geom_pos + 3 * geom);
     mju_quat2Mat(fb.rot, m->geom_quat + 4 * geom);
-
     double mu[3], lambda[3];
     EllipsoidAddedMass(r, density, mu, lambda);
     for (int i = 0; i < 3; i++) {
@@ -209,114 +218,201 @@ std::unique_ptr<Kirchhoff> Kirchhoff::Create(const mjModel* m, int instance) {
       fb.added[3 + i] = explicit_added[1] ? given[3 + i] : lambda[i];
     }
 
-    // centre of mass and inertia in E
-    double rel[3], rinert[9], rei[9];
-    mju_sub3(rel, m->body_ipos + 3 * b, fb.centre);
-    mju_mulMatTVec3(fb.com, fb.rot, rel);
-    mju_quat2Mat(rinert, m->body_iquat + 4 * b);
-    mju_mulMatTMat(rei, fb.rot, rinert, 3, 3, 3);  // inertial frame -> E
-    const mjtNum* I = m->body_inertia + 3 * b;
-    const double* c = fb.com;
-    double m0 = fb.mass, c2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2];
-    double cx[9] = {0, -c[2], c[1], c[2], 0, -c[0], -c[1], c[0], 0};
-    for (int i = 0; i < 3; i++) {
-      for (int j = 0; j < 3; j++) {
-        double inertia = 0;
-        for (int k = 0; k < 3; k++) inertia += rei[3 * i + k] * I[k] * rei[3 * j + k];
-        // parallel axes: I_c = I_com + m (|c|^2 1 - c c^T)
-        inertia += m0 * ((i == j) * c2 - c[i] * c[j]);
-        fb.rigid[6 * i + j] = m0 * (i == j);
-        fb.rigid[6 * i + 3 + j] = -m0 * cx[3 * i + j];
-        fb.rigid[6 * (3 + i) + j] = m0 * cx[3 * i + j];
-        fb.rigid[6 * (3 + i) + 3 + j] = inertia;
-      }
-    }
-    mju_copy(fb.chol, fb.rigid, 36);
-    for (int i = 0; i < 6; i++) fb.chol[7 * i] += fb.added[i];
-    if (mju_cholFactor(fb.chol, 6, 0) != 6) {
-      mju_warning("%s: the mass matrix of body and fluid is not positive definite", msg);
+    // the dofs that move the body: its own and its ancestors', through dof_parentid
+    int mover = b;
+    while (mover > 0 && m->body_dofnum[mover] == 0) mover = m->body_parentid[mover];
+    if (mover == 0) {
+      mju_warning("%s: it is welded to the world, so the fluid cannot move it; give it a "
+                  "joint or remove <plugin instance=\"%s\"/> from it", msg, iname ? iname : "");
       return nullptr;
     }
-    bodies.push_back(fb);
+    for (int k = m->body_dofadr[mover] + m->body_dofnum[mover] - 1; k >= 0;
+         k = m->dof_parentid[k]) {
+      fb.dofs.insert(fb.dofs.begin(), k);
+    }
+    // J^T Ma J couples every pair of them: MuJoCo's reduced mass matrix must keep the
+    // entry (a "simple" body has a diagonal block with no room for it)
+    for (size_t i = 0; i < fb.dofs.size(); i++) {
+      int row = fb.dofs[i];
+      const int* cols = m->M_colind + m->M_rowadr[row];
+      int ncol = m->M_rownnz[row], at = 0;
+      for (size_t j = 0; j <= i; j++) {
+        while (at < ncol && cols[at] != fb.dofs[j]) at++;
+        if (at == ncol) {
+          mju_warning("%s: MuJoCo keeps a diagonal mass matrix for this \"simple\" body, with "
+                      "no room for the fluid's inertia; add simple=\"false\" to <body name=\"%s\">",
+                      msg, bname ? bname : "");
+          return nullptr;
+        }
+        fb.madr.push_back(m->M_rowadr[row] + at);
+      }
+    }
+    fb.jac.assign(6 * fb.dofs.size(), 0.0);
+    bodies.push_back(std::move(fb));
   }
   if (bodies.empty()) {
     mju_warning("%s: no body uses it (add <plugin instance=\"%s\"/> inside a body)",
                 who.c_str(), iname ? iname : "");
     return nullptr;
   }
-  return std::unique_ptr<Kirchhoff>(new Kirchhoff(density, buoyancy, std::move(bodies)));
+  return std::unique_ptr<Kirchhoff>(
+      new Kirchhoff(instance, Instances(m, instance), density, buoyancy, std::move(bodies)));
 }
 
-void Kirchhoff::Compute(const mjModel* m, mjData* d) const {
+void Kirchhoff::AddMass(const mjModel* m, const mjData* d, mjtNum* mass) const {
+  for (const FluidBody& fb : bodies_) {
+    // E -> world, and the centre relative to the point MuJoCo's cdof refer to
+    double rwe[9], centre[3], offset[3];
+    const mjtNum* xmat = d->xmat + 9 * fb.body;
+    mju_mulMatMat(rwe, xmat, fb.rot, 3, 3, 3);
+    mju_mulMatVec3(centre, xmat, fb.centre);
+    mju_addTo3(centre, d->xpos + 3 * fb.body);
+    mju_sub3(offset, centre, d->subtree_com + 3 * m->body_rootid[fb.body]);
+
+    // column k of the Jacobian: the twist of E, (v, w) in E, per unit velocity of dof k
+    size_t n = fb.dofs.size();
+    for (size_t k = 0; k < n; k++) {
+      const mjtNum* cdof = d->cdof + 6 * fb.dofs[k];  // (rot, lin) at the reference point
+      double lin[3];
+      Cross(lin, cdof, offset);
+      mju_addTo3(lin, cdof + 3);
+      mju_mulMatTVec3(fb.jac.data() + 6 * k, rwe, lin);
+      mju_mulMatTVec3(fb.jac.data() + 6 * k + 3, rwe, cdof);
+    }
+
+    const double* jac = fb.jac.data();
+    const int* adr = fb.madr.data();
+    for (size_t i = 0; i < n; i++) {
+      double scaled[6];
+      for (int r = 0; r < 6; r++) scaled[r] = fb.added[r] * jac[6 * i + r];
+      for (size_t j = 0; j <= i; j++) mass[*adr++] += mju_dot(scaled, jac + 6 * j, 6);
+    }
+  }
+}
+
+void Kirchhoff::AddForce(const mjModel* m, const mjData* d, mjtNum* qfrc) const {
   double gravity[3] = {0, 0, 0};
   if (!(m->opt.disableflags & mjDSBL_GRAVITY)) mju_copy3(gravity, m->opt.gravity);
 
   for (const FluidBody& fb : bodies_) {
-    const mjtNum* xmat = d->xmat + 9 * fb.body;  // body -> world
-    const mjtNum* qvel = d->qvel + fb.dof;
-    double rwe[9];                                // E -> world
+    const double* jac = fb.jac.data();
+    size_t n = fb.dofs.size();
+
+    // the twist nu = J qvel, and a_bias = dJ/dt qvel: the spatial acceleration at zero
+    // qacc (MuJoCo's cdof_dot, as its RNE sums them), moved to the centre, in E
+    double nu[6] = {0, 0, 0, 0, 0, 0}, spatial[6] = {0, 0, 0, 0, 0, 0};
+    for (size_t k = 0; k < n; k++) {
+      double qvel = d->qvel[fb.dofs[k]];
+      mju_addToScl(nu, jac + 6 * k, qvel, 6);
+      mju_addToScl(spatial, d->cdof_dot + 6 * fb.dofs[k], qvel, 6);
+    }
+    double rwe[9], centre[3], offset[3], lin[3], bias[6];
+    const mjtNum* xmat = d->xmat + 9 * fb.body;
     mju_mulMatMat(rwe, xmat, fb.rot, 3, 3, 3);
+    mju_mulMatVec3(centre, xmat, fb.centre);
+    mju_addTo3(centre, d->xpos + 3 * fb.body);
+    mju_sub3(offset, centre, d->subtree_com + 3 * m->body_rootid[fb.body]);
+    Cross(lin, spatial, offset);
+    mju_addTo3(lin, spatial + 3);
+    mju_mulMatTVec3(bias, rwe, lin);
+    mju_mulMatTVec3(bias + 3, rwe, spatial);
 
-    // twist of the centre in E: free-joint linear velocity is world-frame
-    double vb[3], wxc[3], vc[3], nu[6];
-    mju_mulMatTVec3(vb, xmat, qvel);
-    Cross(wxc, qvel + 3, fb.centre);
-    mju_add3(vc, vb, wxc);
-    mju_mulMatTVec3(nu, fb.rot, vc);
-    mju_mulMatTVec3(nu + 3, fb.rot, qvel + 3);
-
-    // wrench known from the state, in E about the centre: gravity at the centre of
-    // mass, applied forces; buoyancy (a fluid force) at the centre
-    double known[6] = {0, 0, 0, 0, 0, 0}, buoy[3] = {0, 0, 0}, g[3], tmp[3], tmp2[3];
-    mju_mulMatTVec3(g, rwe, gravity);
-    double weight = fb.mass * (1 - m->body_gravcomp[fb.body]);
-    mju_scl3(known, g, weight);
-    if (buoyancy_) mju_scl3(buoy, g, -density_ * fb.volume);
-    const mjtNum* xfrc = d->xfrc_applied + 6 * fb.body;
-    mju_mulMatTVec3(tmp, rwe, xfrc);
-    mju_addTo3(known, tmp);
-    Cross(known + 3, fb.com, known);
-    mju_mulMatTVec3(tmp, rwe, xfrc + 3);
-    mju_addTo3(known + 3, tmp);
-    // generalized applied force at the free joint: world force at the body origin,
-    // body-frame torque about it
-    const mjtNum* qfa = d->qfrc_applied + fb.dof;
-    double fa_b[3], ta_b[3];
-    mju_mulMatTVec3(fa_b, xmat, qfa);
-    Cross(tmp, fb.centre, fa_b);
-    mju_sub3(ta_b, qfa + 3, tmp);
-    mju_mulMatTVec3(tmp, fb.rot, fa_b);
-    mju_addTo3(known, tmp);
-    mju_mulMatTVec3(tmp2, fb.rot, ta_b);
-    mju_addTo3(known + 3, tmp2);
-
-    // Kirchhoff: (rigid + added) dnu/dt = gyro(total impulse) + known + buoyancy
-    double impulse[6], rhs[6], acc[6];
-    Mul6(impulse, fb.rigid, nu);
-    for (int i = 0; i < 6; i++) impulse[i] += fb.added[i] * nu[i];
-    Gyro(rhs, impulse, nu);
-    for (int i = 0; i < 6; i++) rhs[i] += known[i];
-    mju_addTo3(rhs, buoy);
-    mju_cholSolve(acc, fb.chol, rhs, 6);
-
-    // the fluid's share: buoyancy + gyro(added impulse) - added * dnu/dt
-    double added_impulse[6], wrench[6];
-    for (int i = 0; i < 6; i++) added_impulse[i] = fb.added[i] * nu[i];
-    Gyro(wrench, added_impulse, nu);
-    for (int i = 0; i < 6; i++) wrench[i] -= fb.added[i] * acc[i];
-    mju_addTo3(wrench, buoy);
-
-    // to the free joint: world force, body-frame torque about the body origin
-    double fb_b[3], tb_b[3], f_w[3];
-    mju_mulMatVec3(fb_b, fb.rot, wrench);
-    mju_mulMatVec3(tb_b, fb.rot, wrench + 3);
-    Cross(tmp, fb.centre, fb_b);
-    mju_addTo3(tb_b, tmp);
-    mju_mulMatVec3(f_w, xmat, fb_b);
-    mjtNum* qfrc = d->qfrc_passive + fb.dof;
-    mju_addTo3(qfrc, f_w);
-    mju_addTo3(qfrc + 3, tb_b);
+    // the fluid's velocity-dependent wrench in E about the centre: Kirchhoff's
+    // gyroscopic terms minus the added mass times the bias acceleration; buoyancy
+    double impulse[6], wrench[6];
+    for (int r = 0; r < 6; r++) impulse[r] = fb.added[r] * nu[r];
+    Gyro(wrench, impulse, nu);
+    for (int r = 0; r < 6; r++) wrench[r] -= fb.added[r] * bias[r];
+    if (buoyancy_) {
+      double lift[3];
+      mju_scl3(lift, gravity, -density_ * fb.volume);
+      double lift_e[3];
+      mju_mulMatTVec3(lift_e, rwe, lift);
+      mju_addTo3(wrench, lift_e);
+    }
+    for (size_t k = 0; k < n; k++) qfrc[fb.dofs[k]] += mju_dot(jac + 6 * k, wrench, 6);
   }
+}
+
+void Kirchhoff::Compute(const mjModel* m, mjData* d) const {
+  if (instance_ != instances_.front()) return;  // the first instance did every instance
+
+  // rebuilt from the rigid bodies each time, so a stage run twice (finite differences,
+  // mj_forwardSkip) never adds the fluid twice
+  mj_makeM(m, d);
+  for (int i : instances_) {
+    auto* k = reinterpret_cast<const Kirchhoff*>(d->plugin_data[i]);
+    if (k) k->AddMass(m, d, d->M);
+  }
+  mj_factorM(m, d);
+  // the dual solvers' J M^-1 J^T and the exact constraint diagonal were made from the
+  // rigid mass matrix in the position stage
+  if (d->nefc) mj_projectConstraint(m, d);
+  for (int i : instances_) {
+    auto* k = reinterpret_cast<const Kirchhoff*>(d->plugin_data[i]);
+    if (k) k->AddForce(m, d, d->qfrc_passive);
+  }
+}
+
+void Kirchhoff::SetInvweight0(const mjModel* m, const mjData* d) const {
+  // a scratch mjData at qpos0, as mj_setConst uses
+  scratch_data = true;
+  mjData* s = mj_makeData(m);
+  scratch_data = false;
+  mj_kinematics(m, s);
+  mj_comPos(m, s);
+  mj_tendon(m, s);
+  mj_makeM(m, s);
+  for (int i : instances_) {
+    auto* k = reinterpret_cast<const Kirchhoff*>(d->plugin_data[i]);
+    if (k) k->AddMass(m, s, s->M);
+  }
+  mj_factorM(m, s);
+
+  int nv = m->nv;
+  std::vector<mjtNum> jac(6 * nv), sol(6 * nv);
+  double A[36];
+  auto* model = const_cast<mjModel*>(m);  // written once per mjData, the same values each time
+  auto set = [](mjtNum* field, double value) {
+    if (*field != value) *field = value;
+  };
+  // mean inverse inertia of each body at its centre of mass (translation, rotation)
+  for (int b = 1; b < m->nbody; b++) {
+    if (m->body_dofnum[m->body_weldid[b]] == 0 || m->body_simple[b] == 2) continue;
+    mj_jacBodyCom(m, s, jac.data(), jac.data() + 3 * nv, b);
+    mj_solveM(m, s, sol.data(), jac.data(), 6);
+    mju_mulMatMatT(A, jac.data(), sol.data(), 6, nv, 6);
+    set(model->body_invweight0 + 2 * b, (A[0] + A[7] + A[14]) / 3);
+    set(model->body_invweight0 + 2 * b + 1, (A[21] + A[28] + A[35]) / 3);
+  }
+  // mean inverse inertia of each joint
+  for (int j = 0; j < m->njnt; j++) {
+    if (m->body_simple[m->jnt_bodyid[j]] == 2) continue;
+    int adr = m->jnt_dofadr[j];
+    int num = m->jnt_type[j] == mjJNT_FREE ? 6 : m->jnt_type[j] == mjJNT_BALL ? 3 : 1;
+    mju_zero(jac.data(), num * nv);
+    for (int i = 0; i < num; i++) jac[i * nv + adr + i] = 1;
+    mj_solveM(m, s, sol.data(), jac.data(), num);
+    mju_mulMatMatT(A, jac.data(), sol.data(), num, nv, num);
+    if (num == 6) {
+      for (int i = 0; i < 3; i++) set(model->dof_invweight0 + adr + i, (A[0] + A[7] + A[14]) / 3);
+      for (int i = 3; i < 6; i++) {
+        set(model->dof_invweight0 + adr + i, (A[21] + A[28] + A[35]) / 3);
+      }
+    } else if (num == 3) {
+      for (int i = 0; i < 3; i++) set(model->dof_invweight0 + adr + i, (A[0] + A[4] + A[8]) / 3);
+    } else {
+      set(model->dof_invweight0 + adr, A[0]);
+    }
+  }
+  // each tendon's inverse inertia along its length
+  for (int t = 0; t < m->ntendon; t++) {
+    mju_sparse2dense(jac.data(), s->ten_J, 1, nv, m->ten_J_rownnz + t, m->ten_J_rowadr + t,
+                     m->ten_J_colind);
+    mj_solveM(m, s, sol.data(), jac.data(), 1);
+    set(model->tendon_invweight0 + t, mju_dot(jac.data(), sol.data(), nv));
+  }
+  mj_deleteData(s);
 }
 
 void Kirchhoff::RegisterPlugin() {
@@ -331,9 +427,14 @@ void Kirchhoff::RegisterPlugin() {
   plugin.nstate = +[](const mjModel* m, int instance) { return 0; };
 
   plugin.init = +[](const mjModel* m, mjData* d, int instance) {
+    d->plugin_data[instance] = 0;
+    if (scratch_data) return 0;
     std::unique_ptr<Kirchhoff> k = Kirchhoff::Create(m, instance);
     if (!k) return -1;
+    const Kirchhoff* made = k.get();
     d->plugin_data[instance] = reinterpret_cast<uintptr_t>(k.release());
+    // once every instance exists: contact softness from body and fluid together
+    if (made->last()) made->SetInvweight0(m, d);
     return 0;
   };
   plugin.destroy = +[](mjData* d, int instance) {
@@ -343,7 +444,7 @@ void Kirchhoff::RegisterPlugin() {
   plugin.reset = +[](const mjModel* m, mjtNum* plugin_state, void* plugin_data,
                      int instance) {};
   plugin.compute = +[](const mjModel* m, mjData* d, int instance, int capability_bit) {
-    auto* k = reinterpret_cast<Kirchhoff*>(d->plugin_data[instance]);
+    auto* k = reinterpret_cast<const Kirchhoff*>(d->plugin_data[instance]);
     if (k) k->Compute(m, d);
   };
   mjp_registerPlugin(&plugin);

@@ -1,9 +1,12 @@
-// The clebsch.kirchhoff passive-force plugin: the exact fluid wrench on a free
-// ellipsoid in an ideal fluid (Kirchhoff's equations, CONVENTIONS.md sec. 4).
+// The clebsch.kirchhoff passive-force plugin: the exact added-mass (Kirchhoff) forces of
+// an ideal fluid on ellipsoid bodies of any kinematic tree (docs/conventions.md, "The
+// passive stage"). The fluid's inertia goes into MuJoCo's mass matrix, so actuators,
+// contacts, joints and every integrator see body and fluid together.
 #ifndef CLEBSCH_PLUGIN_KIRCHHOFF_H_
 #define CLEBSCH_PLUGIN_KIRCHHOFF_H_
 
 #include <memory>
+#include <utility>
 #include <vector>
 
 #include <mujoco/mjdata.h>
@@ -19,20 +22,18 @@ double CarlsonRD(double x, double y, double z);
 void EllipsoidAddedMass(const double semi_axes[3], double density, double mu[3],
                         double lambda[3]);
 
-// One body moved by the plugin. Frame E: origin the centre of the ellipsoid, axes
-// its semi-axes; every 6-vector is (linear, angular) in E, about the centre.
+// One body the fluid acts on. Frame E: origin the centre of the ellipsoid, axes its
+// semi-axes; every 6-vector is (linear, angular) in E, about the centre.
 struct FluidBody {
   int body = -1;
   int geom = -1;
-  int dof = -1;
-  double centre[3];     // centre of the ellipsoid in the body frame
-  double rot[9];        // E -> body frame
-  double com[3];        // centre of mass in E
-  double mass = 0;      // body mass
-  double volume = 0;    // ellipsoid volume
-  double added[6];      // diagonal added mass (mu, lambda) in E
-  double rigid[36];     // body's own 6x6 inertia about the centre in E
-  double chol[36];      // Cholesky factor of rigid + added
+  double centre[3];           // centre of the ellipsoid in the body frame
+  double rot[9];              // E -> body frame
+  double volume = 0;          // ellipsoid volume
+  double added[6];            // diagonal added mass (mu, lambda) in E
+  std::vector<int> dofs;      // the dofs that move the body, ascending
+  std::vector<int> madr;      // address in d->M of (dofs[i], dofs[j]), j <= i, row by row
+  mutable std::vector<double> jac;  // 6 x dofs.size(): twist of E per dof (scratch)
 };
 
 class Kirchhoff {
@@ -40,15 +41,32 @@ class Kirchhoff {
   // Returns null (after a warning naming the body) on a bad configuration.
   static std::unique_ptr<Kirchhoff> Create(const mjModel* m, int instance);
 
-  // Adds the fluid wrench of every body of the instance to d->qfrc_passive.
+  // The first instance of a model adds the fluid of every instance to d->M, refactors
+  // it and adds the velocity-dependent fluid forces to d->qfrc_passive.
   void Compute(const mjModel* m, mjData* d) const;
+
+  // Sets the model's invweight0 (contact and constraint softness) to those of body and
+  // fluid at qpos0, as mj_setConst computes them for the rigid bodies.
+  // Called by the last instance, once all exist (d->plugin_data).
+  void SetInvweight0(const mjModel* m, const mjData* d) const;
+  bool last() const { return instance_ == instances_.back(); }
 
   static void RegisterPlugin();
 
  private:
-  Kirchhoff(double density, bool buoyancy, std::vector<FluidBody> bodies)
-      : density_(density), buoyancy_(buoyancy), bodies_(std::move(bodies)) {}
+  Kirchhoff(int instance, std::vector<int> instances, double density, bool buoyancy,
+            std::vector<FluidBody> bodies)
+      : instance_(instance), instances_(std::move(instances)), density_(density),
+        buoyancy_(buoyancy), bodies_(std::move(bodies)) {}
 
+  // The twists' Jacobians of this instance's bodies (into FluidBody::jac), and J^T Ma J
+  // added to M (`mass`, d->M's layout).
+  void AddMass(const mjModel* m, const mjData* d, mjtNum* mass) const;
+  // J^T (gyro(Ma nu, nu) - Ma a_bias + buoyancy) added to qfrc, after AddMass.
+  void AddForce(const mjModel* m, const mjData* d, mjtNum* qfrc) const;
+
+  int instance_;
+  std::vector<int> instances_;  // every clebsch.kirchhoff instance of the model, ascending
   double density_;
   bool buoyancy_;
   std::vector<FluidBody> bodies_;
