@@ -21,7 +21,8 @@ CHAIN_LINKS = 10
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
-def _us_per_step(model, nstep: int, repeats: int) -> float:
+def _stepper(model, nstep: int):
+    """A function timing ``nstep`` RK4 steps of the model from its first keyframe."""
     model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, 0)
@@ -29,12 +30,24 @@ def _us_per_step(model, nstep: int, repeats: int) -> float:
     mujoco.mj_getState(model, data, state, _STATE)
     out = np.empty((1, nstep, state.size))
     rollout.rollout(model, data, state[None], nstep=min(nstep, 100))  # warm up
-    best = np.inf
-    for _ in range(repeats):
+
+    def seconds():
         t0 = time.perf_counter()
         rollout.rollout(model, data, state[None], nstep=nstep, state=out)
-        best = min(best, time.perf_counter() - t0)
-    return best / nstep * 1e6
+        return time.perf_counter() - t0
+
+    return seconds
+
+
+def _us_per_step(models: dict, nstep: int, repeats: int) -> dict:
+    """Microseconds per step of each model, the best of ``repeats`` rounds that time the
+    models one after the other (so that a change in the machine's load hits them all)."""
+    steppers = {name: _stepper(model, nstep) for name, model in models.items()}
+    best = dict.fromkeys(models, np.inf)
+    for _ in range(repeats):
+        for name, seconds in steppers.items():
+            best[name] = min(best[name], seconds())
+    return {name: t / nstep * 1e6 for name, t in best.items()}
 
 
 def chain_mjcf(links: int) -> str:
@@ -55,7 +68,7 @@ def chain_mjcf(links: int) -> str:
 
 def run(args) -> dict:
     quick = getattr(args, "quick", False)
-    nstep, repeats = (2000, 2) if quick else (20000, 5)
+    nstep, repeats = (2000, 2) if quick else (10000, 15)
     path = pm.resolve(MODEL)
     native = pm.compile_spec(pm.load_spec(path), path)
     bodies = callback.fluid_bodies(native)
@@ -64,22 +77,22 @@ def run(args) -> dict:
     bare = pm.compile_spec(pm.without_plugin(pm.load_spec(path)), path)
     builtin = pm.compile_spec(pm.builtin_variant(pm.load_spec(path), density,
                                                  [fb.name for fb in bodies]), path)
-    native_us = _us_per_step(native, nstep, repeats)
-    builtin_us = _us_per_step(builtin, nstep, repeats)
+    free = _us_per_step({"native": native, "builtin": builtin}, nstep, repeats)
     with callback.installed(bodies, bare):
-        python_us = _us_per_step(bare, max(200, nstep // 10), max(1, repeats // 2))
+        python_us = _us_per_step({"python": bare}, max(200, nstep // 10),
+                                 max(1, repeats // 2))["python"]
 
     chain = mujoco.MjSpec.from_string(chain_mjcf(CHAIN_LINKS))
     chain.add_key(qvel=np.linspace(0.3, 1.0, 6 + CHAIN_LINKS - 1))
     with_fluid = chain.compile()
     rigid = pm.without_plugin(chain).compile()
-    chain_us = _us_per_step(with_fluid, nstep // 4, repeats)
-    rigid_us = _us_per_step(rigid, nstep // 4, repeats)
-    return {"plugin": {"native_us_per_step": native_us, "python_us_per_step": python_us,
-                       "builtin_us_per_step": builtin_us,
-                       "native_over_builtin": native_us / builtin_us,
-                       "chain_us_per_step": chain_us, "chain_rigid_us_per_step": rigid_us,
-                       "chain_plugin_share": 1 - rigid_us / chain_us}}
+    links = _us_per_step({"fluid": with_fluid, "rigid": rigid}, nstep // 4, repeats)
+    return {"plugin": {"native_us_per_step": free["native"], "python_us_per_step": python_us,
+                       "builtin_us_per_step": free["builtin"],
+                       "native_over_builtin": free["native"] / free["builtin"],
+                       "chain_us_per_step": links["fluid"],
+                       "chain_rigid_us_per_step": links["rigid"],
+                       "chain_plugin_share": 1 - links["rigid"] / links["fluid"]}}
 
 
 def table(result) -> str:

@@ -28,48 +28,62 @@ V_SPHERE = 4 / 3 * np.pi * R_SPHERE**3
 I_SPHERE = 0.4 * M_SPHERE * R_SPHERE**2
 
 
-def sphere_xml(fluid: bool, integrator: str, solver: str) -> str:
-    """A sphere dropped spinning onto a springy floor: it bounces, then rolls with
-    friction. In water (the plugin) or, in its place, a rigid sphere of mass m + rho V/2
-    with the same weight (gravity compensation takes the extra away) and inertia. The
-    constraint solver runs to convergence, so that where to stop an iteration does not
-    tell two equal problems apart."""
+def sphere_xml(fluid: bool, integrator: str, solver: str, flags: str = "") -> str:
+    """Two spheres dropped spinning onto a springy floor, apart (two constraint islands):
+    they bounce, then roll with friction. In water (the plugin) or, in its place, rigid
+    spheres of mass m + rho V/2 with the same weight (gravity compensation takes the extra
+    away) and inertia. The constraint solver runs to convergence, so that where to stop an
+    iteration does not tell two equal problems apart."""
     mass = M_SPHERE if fluid else M_SPHERE + WATER * V_SPHERE / 2
     gravcomp = 0 if fluid else 1 - M_SPHERE / mass
     extension, instance = (PLUGIN.format(buoyancy="false"), '<plugin instance="fluid"/>') \
         if fluid else ("", "")
+    spheres = "".join(
+        f'<body name="s{k}" pos="{2 * k} 0 {0.3 + 0.1 * k}" simple="false" '
+        f'gravcomp="{gravcomp!r}"><freejoint/>'
+        f'<inertial pos="0 0 0" mass="{mass!r}" diaginertia="{I_SPHERE} {I_SPHERE} '
+        f'{I_SPHERE}"/><geom type="ellipsoid" size="{R_SPHERE} {R_SPHERE} {R_SPHERE}" '
+        f'friction="0.8"/>{instance}</body>' for k in range(2))
     return (f'<mujoco>{extension}'
             f'<option timestep="0.001" integrator="{integrator}" solver="{solver}" '
-            'tolerance="0" iterations="100"/>'
+            f'tolerance="0" iterations="100">{flags}</option>'
             '<worldbody><geom type="plane" size="5 5 0.1" solref="0.01 0.2"/>'
-            f'<body name="s" pos="0 0 0.3" simple="false" gravcomp="{gravcomp!r}"><freejoint/>'
-            f'<inertial pos="0 0 0" mass="{mass!r}" diaginertia="{I_SPHERE} {I_SPHERE} '
-            f'{I_SPHERE}"/><geom type="ellipsoid" size="{R_SPHERE} {R_SPHERE} {R_SPHERE}" '
-            f'friction="0.8"/>{instance}'
-            '</body></worldbody></mujoco>')
+            f'{spheres}</worldbody></mujoco>')
 
 
-@pytest.mark.parametrize("integrator", ["Euler", "implicitfast", "RK4"])
-@pytest.mark.parametrize("solver", ["Newton", "CG", "PGS"])
-def test_sphere_in_water_moves_as_a_heavier_rigid_sphere(integrator, solver):
-    water = mujoco.MjModel.from_xml_string(sphere_xml(True, integrator, solver))
-    rigid = mujoco.MjModel.from_xml_string(sphere_xml(False, integrator, solver))
+def compare_spheres(integrator, solver, flags=""):
+    water = mujoco.MjModel.from_xml_string(sphere_xml(True, integrator, solver, flags))
+    rigid = mujoco.MjModel.from_xml_string(sphere_xml(False, integrator, solver, flags))
     # the contact softness of body plus fluid, set by the plugin, is the heavier sphere's
     np.testing.assert_allclose(water.body_invweight0, rigid.body_invweight0, rtol=1e-14)
     datas = mujoco.MjData(water), mujoco.MjData(rigid)
     for d in datas:
-        d.qvel[:] = [1.0, 0.5, -2.0, 3.0, -1.0, 2.0]
-    worst, contact_steps, vz = 0.0, 0, []
+        d.qvel[:] = [1.0, 0.5, -2.0, 3.0, -1.0, 2.0, -0.5, 1.0, -1.5, -2.0, 1.0, 0.5]
+    worst, contact_steps, islands, vz = 0.0, 0, 0, []
     for _ in range(2000):
         for m, d in zip((water, rigid), datas):
             mujoco.mj_step(m, d)
         worst = max(worst, np.max(np.abs(datas[0].qpos - datas[1].qpos)))
         contact_steps += datas[0].ncon > 0
+        islands = max(islands, datas[0].nisland)
         vz.append(datas[0].qvel[2])
     assert worst <= 1e-9, worst
     # it did bounce (the vertical velocity turned upward after falling) and then rolled
     assert np.sum(np.diff(np.sign(vz)) > 0) >= 2
     assert contact_steps > 1000 and np.linalg.norm(datas[0].qvel[:2]) > 0.1
+    assert islands == 2
+
+
+@pytest.mark.parametrize("integrator", ["Euler", "implicitfast", "RK4"])
+@pytest.mark.parametrize("solver", ["Newton", "CG", "PGS"])
+def test_sphere_in_water_moves_as_a_heavier_rigid_sphere(integrator, solver):
+    compare_spheres(integrator, solver)
+
+
+@pytest.mark.parametrize("solver", ["Newton", "PGS"])
+def test_sphere_identity_with_the_exact_constraint_diagonal(solver):
+    # diagexact: the constraint's softness from J M^-1 J^T itself, remade by the plugin
+    compare_spheres("implicitfast", solver, '<flag diagexact="enable"/>')
 
 
 # -- a hull resting on the seabed ---------------------------------------------------------

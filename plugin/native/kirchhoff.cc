@@ -1,5 +1,6 @@
 #include "kirchhoff.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
@@ -38,6 +39,17 @@ void Cross(double res[3], const double a[3], const double b[3]) {
   res[0] = a[1] * b[2] - a[2] * b[1];
   res[1] = a[2] * b[0] - a[0] * b[2];
   res[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+// R a and R^T a for a row-major 3x3 R.
+inline void Mul3(double res[3], const double R[9], const double a[3]) {
+  for (int i = 0; i < 3; i++) res[i] = R[3 * i] * a[0] + R[3 * i + 1] * a[1] + R[3 * i + 2] * a[2];
+}
+inline void MulT3(double res[3], const double R[9], const double a[3]) {
+  for (int i = 0; i < 3; i++) res[i] = R[i] * a[0] + R[3 + i] * a[1] + R[6 + i] * a[2];
+}
+inline double Dot6(const double a[6], const double b[6]) {
+  return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5];
 }
 
 // Kirchhoff's gyroscopic terms of the impulse (P, L) for the twist (v, w):
@@ -218,7 +230,9 @@ std::unique_ptr<Kirchhoff> Kirchhoff::Create(const mjModel* m, int instance) {
       fb.added[3 + i] = explicit_added[1] ? given[3 + i] : lambda[i];
     }
 
-    // the dofs that move the body: its own and its ancestors', through dof_parentid
+    // the body moves with its own dofs and its ancestors' (through dof_parentid); the
+    // fluid couples every pair of them, so MuJoCo's reduced mass matrix must keep the
+    // entry (a "simple" body has a diagonal block with no room for it)
     int mover = b;
     while (mover > 0 && m->body_dofnum[mover] == 0) mover = m->body_parentid[mover];
     if (mover == 0) {
@@ -228,26 +242,15 @@ std::unique_ptr<Kirchhoff> Kirchhoff::Create(const mjModel* m, int instance) {
     }
     for (int k = m->body_dofadr[mover] + m->body_dofnum[mover] - 1; k >= 0;
          k = m->dof_parentid[k]) {
-      fb.dofs.insert(fb.dofs.begin(), k);
-    }
-    // J^T Ma J couples every pair of them: MuJoCo's reduced mass matrix must keep the
-    // entry (a "simple" body has a diagonal block with no room for it)
-    for (size_t i = 0; i < fb.dofs.size(); i++) {
-      int row = fb.dofs[i];
-      const int* cols = m->M_colind + m->M_rowadr[row];
-      int ncol = m->M_rownnz[row], at = 0;
-      for (size_t j = 0; j <= i; j++) {
-        while (at < ncol && cols[at] != fb.dofs[j]) at++;
-        if (at == ncol) {
-          mju_warning("%s: MuJoCo keeps a diagonal mass matrix for this \"simple\" body, with "
-                      "no room for the fluid's inertia; add simple=\"false\" to <body name=\"%s\">",
-                      msg, bname ? bname : "");
-          return nullptr;
-        }
-        fb.madr.push_back(m->M_rowadr[row] + at);
+      int depth = 0;
+      for (int j = k; j >= 0; j = m->dof_parentid[j]) depth++;
+      if (m->M_rownnz[k] != depth) {
+        mju_warning("%s: MuJoCo keeps a diagonal mass matrix for this \"simple\" body, with "
+                    "no room for the fluid's inertia; add simple=\"false\" to <body name=\"%s\">",
+                    msg, bname ? bname : "");
+        return nullptr;
       }
     }
-    fb.jac.assign(6 * fb.dofs.size(), 0.0);
     bodies.push_back(std::move(fb));
   }
   if (bodies.empty()) {
@@ -259,78 +262,138 @@ std::unique_ptr<Kirchhoff> Kirchhoff::Create(const mjModel* m, int instance) {
       new Kirchhoff(instance, Instances(m, instance), density, buoyancy, std::move(bodies)));
 }
 
-void Kirchhoff::AddMass(const mjModel* m, const mjData* d, mjtNum* mass) const {
-  for (const FluidBody& fb : bodies_) {
-    // E -> world, and the centre relative to the point MuJoCo's cdof refer to
-    double rwe[9], centre[3], offset[3];
-    const mjtNum* xmat = d->xmat + 9 * fb.body;
-    mju_mulMatMat(rwe, xmat, fb.rot, 3, 3, 3);
-    mju_mulMatVec3(centre, xmat, fb.centre);
-    mju_addTo3(centre, d->xpos + 3 * fb.body);
-    mju_sub3(offset, centre, d->subtree_com + 3 * m->body_rootid[fb.body]);
+namespace {
 
-    // column k of the Jacobian: the twist of E, (v, w) in E, per unit velocity of dof k
-    size_t n = fb.dofs.size();
-    for (size_t k = 0; k < n; k++) {
-      const mjtNum* cdof = d->cdof + 6 * fb.dofs[k];  // (rot, lin) at the reference point
-      double lin[3];
-      Cross(lin, cdof, offset);
-      mju_addTo3(lin, cdof + 3);
-      mju_mulMatTVec3(fb.jac.data() + 6 * k, rwe, lin);
-      mju_mulMatTVec3(fb.jac.data() + 6 * k + 3, rwe, cdof);
+// The spatial inertia S = X^T Ma X of one body, added to S (rot, lin blocks), for X the
+// map from a spatial twist (w, v_O) at the tree's reference point O (world frame) to nu
+// in E: R is E -> world, r = c - O. With A = R diag(mu) R^T and B = R diag(lambda) R^T,
+// S = [[B - [r]x A [r]x, [r]x A], [-A [r]x, A]]; since A is symmetric, A [r]x is
+// -([r]x A)^T, and ([r]x A [r]x) has the rows (row_i([r]x A)) x r.
+void AddSpatialInertia(double S[36], const double R[9], const double r[3],
+                       const double added[6]) {
+  double A[9], B[9];
+  for (int i = 0; i < 3; i++) {
+    for (int j = i; j < 3; j++) {
+      double a = 0, b = 0;
+      for (int k = 0; k < 3; k++) {
+        double rr = R[3 * i + k] * R[3 * j + k];
+        a += rr * added[k];
+        b += rr * added[3 + k];
+      }
+      A[3 * i + j] = A[3 * j + i] = a;
+      B[3 * i + j] = B[3 * j + i] = b;
     }
-
-    const double* jac = fb.jac.data();
-    const int* adr = fb.madr.data();
-    for (size_t i = 0; i < n; i++) {
-      double scaled[6];
-      for (int r = 0; r < 6; r++) scaled[r] = fb.added[r] * jac[6 * i + r];
-      for (size_t j = 0; j <= i; j++) mass[*adr++] += mju_dot(scaled, jac + 6 * j, 6);
+  }
+  double rA[9];  // [r]x A, column by column
+  for (int j = 0; j < 3; j++) {
+    double col[3] = {A[j], A[3 + j], A[6 + j]}, out[3];
+    Cross(out, r, col);
+    for (int i = 0; i < 3; i++) rA[3 * i + j] = out[i];
+  }
+  for (int i = 0; i < 3; i++) {
+    double rAr[3];
+    Cross(rAr, rA + 3 * i, r);
+    for (int j = 0; j < 3; j++) {
+      S[6 * i + j] += B[3 * i + j] - rAr[j];
+      S[6 * i + 3 + j] += rA[3 * i + j];
+      S[6 * (3 + i) + j] += rA[3 * j + i];
+      S[6 * (3 + i) + 3 + j] += A[3 * i + j];
     }
   }
 }
 
-void Kirchhoff::AddForce(const mjModel* m, const mjData* d, mjtNum* qfrc) const {
-  double gravity[3] = {0, 0, 0};
-  if (!(m->opt.disableflags & mjDSBL_GRAVITY)) mju_copy3(gravity, m->opt.gravity);
+// nu = X m for a spatial motion m = (w, v_O): (R^T (v_O + w x r), R^T w).
+void ToFrame(double nu[6], const double R[9], const double r[3], const double motion[6]) {
+  double lin[3];
+  Cross(lin, motion, r);
+  for (int i = 0; i < 3; i++) lin[i] += motion[3 + i];
+  MulT3(nu, R, lin);
+  MulT3(nu + 3, R, motion);
+}
 
+}  // namespace
+
+void Kirchhoff::AddBodies(const mjModel* m, const mjData* d, Composite& c, bool forces) const {
+  const bool gravity = !(m->opt.disableflags & mjDSBL_GRAVITY);
   for (const FluidBody& fb : bodies_) {
-    const double* jac = fb.jac.data();
-    size_t n = fb.dofs.size();
-
-    // the twist nu = J qvel, and a_bias = dJ/dt qvel: the spatial acceleration at zero
-    // qacc (MuJoCo's cdof_dot, as its RNE sums them), moved to the centre, in E
-    double nu[6] = {0, 0, 0, 0, 0, 0}, spatial[6] = {0, 0, 0, 0, 0, 0};
-    for (size_t k = 0; k < n; k++) {
-      double qvel = d->qvel[fb.dofs[k]];
-      mju_addToScl(nu, jac + 6 * k, qvel, 6);
-      mju_addToScl(spatial, d->cdof_dot + 6 * fb.dofs[k], qvel, 6);
-    }
-    double rwe[9], centre[3], offset[3], lin[3], bias[6];
+    double R[9], centre[3], r[3];
     const mjtNum* xmat = d->xmat + 9 * fb.body;
-    mju_mulMatMat(rwe, xmat, fb.rot, 3, 3, 3);
-    mju_mulMatVec3(centre, xmat, fb.centre);
-    mju_addTo3(centre, d->xpos + 3 * fb.body);
-    mju_sub3(offset, centre, d->subtree_com + 3 * m->body_rootid[fb.body]);
-    Cross(lin, spatial, offset);
-    mju_addTo3(lin, spatial + 3);
-    mju_mulMatTVec3(bias, rwe, lin);
-    mju_mulMatTVec3(bias + 3, rwe, spatial);
+    const mjtNum* origin = d->subtree_com + 3 * m->body_rootid[fb.body];
+    for (int i = 0; i < 3; i++) {
+      for (int j = 0; j < 3; j++) {
+        R[3 * i + j] = xmat[3 * i] * fb.rot[j] + xmat[3 * i + 1] * fb.rot[3 + j] +
+                       xmat[3 * i + 2] * fb.rot[6 + j];
+      }
+    }
+    Mul3(centre, xmat, fb.centre);
+    for (int i = 0; i < 3; i++) r[i] = centre[i] + d->xpos[3 * fb.body + i] - origin[i];
+    AddSpatialInertia(c.inertia.data() + 36 * fb.body, R, r, fb.added);
+    if (!forces) continue;
 
     // the fluid's velocity-dependent wrench in E about the centre: Kirchhoff's
     // gyroscopic terms minus the added mass times the bias acceleration; buoyancy
-    double impulse[6], wrench[6];
-    for (int r = 0; r < 6; r++) impulse[r] = fb.added[r] * nu[r];
+    double nu[6], bias[6], impulse[6], wrench[6];
+    ToFrame(nu, R, r, d->cvel + 6 * fb.body);
+    ToFrame(bias, R, r, c.accel.data() + 6 * fb.body);
+    for (int k = 0; k < 6; k++) impulse[k] = fb.added[k] * nu[k];
     Gyro(wrench, impulse, nu);
-    for (int r = 0; r < 6; r++) wrench[r] -= fb.added[r] * bias[r];
-    if (buoyancy_) {
-      double lift[3];
-      mju_scl3(lift, gravity, -density_ * fb.volume);
-      double lift_e[3];
-      mju_mulMatTVec3(lift_e, rwe, lift);
-      mju_addTo3(wrench, lift_e);
+    for (int k = 0; k < 6; k++) wrench[k] -= fb.added[k] * bias[k];
+    // f = X^T wrench: (r x F + T, F) with F, T the wrench turned to the world
+    double F[3], T[3], rF[3];
+    Mul3(F, R, wrench);
+    Mul3(T, R, wrench + 3);
+    if (buoyancy_ && gravity) {  // at the centre: a world force
+      for (int i = 0; i < 3; i++) F[i] -= density_ * fb.volume * m->opt.gravity[i];
     }
-    for (size_t k = 0; k < n; k++) qfrc[fb.dofs[k]] += mju_dot(jac + 6 * k, wrench, 6);
+    Cross(rF, r, F);
+    double* f = c.force.data() + 6 * fb.body;
+    for (int k = 0; k < 3; k++) {
+      f[k] += rF[k] + T[k];
+      f[3 + k] += F[k];
+    }
+  }
+}
+
+void Kirchhoff::AddFluid(const mjModel* m, const mjData* d, mjtNum* mass, mjtNum* qfrc) const {
+  Composite& c = composite_;
+  for (int b : c.bodies) {
+    std::fill_n(c.inertia.data() + 36 * b, 36, 0.0);
+    std::fill_n(c.force.data() + 6 * b, 6, 0.0);
+  }
+  if (qfrc) {
+    // spatial acceleration at zero qacc, down the tree (as MuJoCo's RNE sums cdof_dot)
+    for (int b : c.bodies) {
+      double* acc = c.accel.data() + 6 * b;
+      int parent = m->body_parentid[b];
+      for (int k = 0; k < 6; k++) acc[k] = parent > 0 ? c.accel[6 * parent + k] : 0.0;
+      for (int j = m->body_dofadr[b]; j < m->body_dofadr[b] + m->body_dofnum[b]; j++) {
+        const mjtNum* cdot = d->cdof_dot + 6 * j;
+        for (int k = 0; k < 6; k++) acc[k] += cdot[k] * d->qvel[j];
+      }
+    }
+  }
+  for (const Kirchhoff* k : all_) k->AddBodies(m, d, c, qfrc != nullptr);
+  // composite: each body carries its subtree's fluid
+  for (auto it = c.bodies.rbegin(); it != c.bodies.rend(); ++it) {
+    int parent = m->body_parentid[*it];
+    if (parent == 0) continue;
+    double* to = c.inertia.data() + 36 * parent;
+    const double* from = c.inertia.data() + 36 * *it;
+    for (int k = 0; k < 36; k++) to[k] += from[k];
+    for (int k = 0; k < 6; k++) c.force[6 * parent + k] += c.force[6 * *it + k];
+  }
+  // (J^T Ma J)_ij = cdof_i . S_sub(i) cdof_j for j an ancestor of i (MuJoCo's row i)
+  for (int i : c.dofs) {
+    int body = m->dof_bodyid[i];
+    const mjtNum* cdof = d->cdof + 6 * i;
+    const double* S = c.inertia.data() + 36 * body;
+    double Sc[6];
+    for (int k = 0; k < 6; k++) Sc[k] = Dot6(S + 6 * k, cdof);
+    int adr = m->M_rowadr[i];
+    for (int n = 0; n < m->M_rownnz[i]; n++) {
+      mass[adr + n] += Dot6(d->cdof + 6 * m->M_colind[adr + n], Sc);
+    }
+    if (qfrc) qfrc[i] += Dot6(cdof, c.force.data() + 6 * body);
   }
 }
 
@@ -340,21 +403,41 @@ void Kirchhoff::Compute(const mjModel* m, mjData* d) const {
   // rebuilt from the rigid bodies each time, so a stage run twice (finite differences,
   // mj_forwardSkip) never adds the fluid twice
   mj_makeM(m, d);
-  for (int i : instances_) {
-    auto* k = reinterpret_cast<const Kirchhoff*>(d->plugin_data[i]);
-    if (k) k->AddMass(m, d, d->M);
-  }
+  AddFluid(m, d, d->M, d->qfrc_passive);
   mj_factorM(m, d);
   // the dual solvers' J M^-1 J^T and the exact constraint diagonal were made from the
   // rigid mass matrix in the position stage
   if (d->nefc) mj_projectConstraint(m, d);
-  for (int i : instances_) {
-    auto* k = reinterpret_cast<const Kirchhoff*>(d->plugin_data[i]);
-    if (k) k->AddForce(m, d, d->qfrc_passive);
-  }
 }
 
-void Kirchhoff::SetInvweight0(const mjModel* m, const mjData* d) const {
+void Kirchhoff::Prepare(const mjModel* m, const mjData* d) const {
+  const auto* first = reinterpret_cast<const Kirchhoff*>(d->plugin_data[instances_.front()]);
+  first->all_.clear();
+  for (int i : instances_) {
+    first->all_.push_back(reinterpret_cast<const Kirchhoff*>(d->plugin_data[i]));
+  }
+  Composite& c = first->composite_;
+  std::vector<char> affected(m->nbody, 0);
+  for (const Kirchhoff* k : first->all_) {
+    for (const FluidBody& fb : k->bodies_) {
+      for (int b = fb.body; b > 0; b = m->body_parentid[b]) affected[b] = 1;
+    }
+  }
+  c.bodies.clear();
+  c.dofs.clear();
+  for (int b = 1; b < m->nbody; b++) {
+    if (!affected[b]) continue;
+    c.bodies.push_back(b);
+    for (int k = 0; k < m->body_dofnum[b]; k++) c.dofs.push_back(m->body_dofadr[b] + k);
+  }
+  std::sort(c.dofs.begin(), c.dofs.end());
+  c.inertia.assign(36 * m->nbody, 0.0);
+  c.force.assign(6 * m->nbody, 0.0);
+  c.accel.assign(6 * m->nbody, 0.0);
+  first->SetInvweight0(m);
+}
+
+void Kirchhoff::SetInvweight0(const mjModel* m) const {
   // a scratch mjData at qpos0, as mj_setConst uses
   scratch_data = true;
   mjData* s = mj_makeData(m);
@@ -363,12 +446,8 @@ void Kirchhoff::SetInvweight0(const mjModel* m, const mjData* d) const {
   mj_comPos(m, s);
   mj_tendon(m, s);
   mj_makeM(m, s);
-  for (int i : instances_) {
-    auto* k = reinterpret_cast<const Kirchhoff*>(d->plugin_data[i]);
-    if (k) k->AddMass(m, s, s->M);
-  }
+  AddFluid(m, s, s->M, nullptr);
   mj_factorM(m, s);
-
   int nv = m->nv;
   std::vector<mjtNum> jac(6 * nv), sol(6 * nv);
   double A[36];
@@ -433,8 +512,7 @@ void Kirchhoff::RegisterPlugin() {
     if (!k) return -1;
     const Kirchhoff* made = k.get();
     d->plugin_data[instance] = reinterpret_cast<uintptr_t>(k.release());
-    // once every instance exists: contact softness from body and fluid together
-    if (made->last()) made->SetInvweight0(m, d);
+    if (made->last()) made->Prepare(m, d);
     return 0;
   };
   plugin.destroy = +[](mjData* d, int instance) {
