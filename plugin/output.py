@@ -5,10 +5,11 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import signal
 import tempfile
-import threading
 from pathlib import Path
+
+from plugin import interrupt
+from plugin.interrupt import held_sigint
 
 
 def check_writable(path: str | os.PathLike, flag: str) -> Path:
@@ -49,50 +50,11 @@ def check_distinct(outputs: list[tuple[str, str | os.PathLike | None]]) -> None:
         seen[key] = flag
 
 
-class _Sigint:
-    """Whether Ctrl-C came: call it."""
-
-    def __init__(self):
-        self.caught = False
-
-    def __call__(self) -> bool:
-        return self.caught
-
-
-_held: _Sigint | None = None  # the flag of the outermost held_sigint block
-
-
-@contextlib.contextmanager
-def held_sigint():
-    """For the block, Ctrl-C sets a flag instead of raising (main thread only); yields
-    the flag, a callable that is true once Ctrl-C came. Nested blocks share the
-    outermost one's flag, so that no Ctrl-C falls between them."""
-    global _held
-    if _held is not None:
-        yield _held
-        return
-    flag = _Sigint()
-    if threading.current_thread() is not threading.main_thread():
-        yield flag
-        return
-
-    def on_sigint(signum, frame):
-        flag.caught = True
-
-    old = signal.signal(signal.SIGINT, on_sigint)
-    _held = flag
-    try:
-        yield flag
-    finally:
-        _held = None
-        signal.signal(signal.SIGINT, old if old is not None else signal.SIG_DFL)
-
-
 @contextlib.contextmanager
 def deferred_sigint():
     """Hold Ctrl-C back until the block ends, then raise it. Inside another held block
     it is part of that one, and only the outermost raises."""
-    outermost = _held is None
+    outermost = not interrupt.holding()
     with held_sigint() as caught:
         yield
     if outermost and caught():

@@ -40,7 +40,7 @@ from scipy.spatial.transform import Rotation
 from models.kirchhoff import KirchhoffBody
 from plugin import callback
 from plugin import models as pm
-from plugin.output import held_sigint
+from plugin.interrupt import held_sigint
 
 FORCE_METHODS = {
     "mujoco-euler": mujoco.mjtIntegrator.mjINT_EULER,

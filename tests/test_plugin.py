@@ -108,7 +108,8 @@ def native_and_python(xml, seed):
     return d, e
 
 
-@pytest.mark.parametrize("name", [*XMLS, *ARTICULATED, "clebsch_ellipsoid", "heavy_ellipsoid"])
+@pytest.mark.parametrize("name", [*XMLS, *ARTICULATED, "clebsch_ellipsoid", "heavy_ellipsoid",
+                                  "hinged_pair", "thruster_hull"])
 def test_native_equals_python_reference(name):
     """Mass matrix, passive force and acceleration: the native plugin (MuJoCo's cdof and
     cdof_dot) against the Python reference (mj_jac and mj_jacDot)."""
