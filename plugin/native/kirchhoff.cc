@@ -442,6 +442,11 @@ void Kirchhoff::SetInvweight0(const mjModel* m) const {
   scratch_data = true;
   mjData* s = mj_makeData(m);
   scratch_data = false;
+  if (!s) {
+    mju_warning("clebsch.kirchhoff: no memory for a scratch mjData; contact softness stays "
+                "that of the rigid bodies");
+    return;
+  }
   mj_kinematics(m, s);
   mj_comPos(m, s);
   mj_tendon(m, s);
