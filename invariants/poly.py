@@ -7,6 +7,7 @@ numeric is generated from those polynomials here, never typed again.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Iterable, Sequence
 from fractions import Fraction
 from numbers import Rational, Real
@@ -94,20 +95,165 @@ def degree(p: Poly) -> int:
     return -1 if p.is_zero() else max(sum(m) for m in p.monoms())
 
 
-def monomials(nvars: int, deg: int) -> list[tuple[int, ...]]:
-    """Exponent vectors of all monomials of total degree ``deg`` in ``nvars``
-    variables, in a fixed (lexicographically decreasing) order."""
+def monomials(nvars: int, deg: int, weights: Sequence[int] | None = None
+              ) -> list[tuple[int, ...]]:
+    """Exponent vectors of all monomials of (weighted) degree ``deg`` in ``nvars``
+    variables, ``sum_i weights[i] e_i = deg``, in a fixed (lexicographically
+    decreasing) order; ``weights`` default to 1."""
+    w = (1,) * nvars if weights is None else tuple(weights)
     if nvars == 0:
         return [()] if deg == 0 else []
+    if deg < 0:
+        return []
     out = []
-    for e in range(deg, -1, -1):
-        for rest in monomials(nvars - 1, deg - e):
+    for e in range(deg // w[0], -1, -1):
+        for rest in monomials(nvars - 1, deg - e * w[0], w[1:]):
             out.append((e, *rest))
     return out
 
 
+def weighted_degree(exps: Sequence[int], weights: Sequence[int]) -> int:
+    return sum(e * w for e, w in zip(exps, weights))
+
+
 def monomial(R: Ring, exps: Iterable[int]) -> Poly:
     return R.term(exp_vec=tuple(exps), coeff=1)
+
+
+# -- polynomials from text ---------------------------------------------------------------
+
+_TOKEN = re.compile(r"\s*(?:(\d+(?:\.\d*)?|\.\d+)|([A-Za-z_][A-Za-z_0-9]*)|(\*\*|[-+*/^()]))")
+
+
+class ParseError(ValueError):
+    """A text that is not a polynomial over Q in the given names."""
+
+
+def parse(text: str, symbols: dict[str, object], ring: Ring) -> Poly:
+    """The polynomial written in ``text`` with ``+ - * ^`` (or ``**``), parentheses,
+    integers, decimals and rationals (``3/7``; division only by a non-zero number), and
+    the names in ``symbols`` (each a polynomial on ``ring`` or a rational). Exact: no
+    ``eval``. Raises :class:`ParseError` naming the offending part."""
+    if not isinstance(text, str):
+        raise ParseError(f"expected a polynomial as a string, got {text!r}")
+    return _Parser(text, symbols, ring).parse()
+
+
+class _Parser:
+    def __init__(self, text, symbols, ring):
+        self.text, self.symbols, self.ring = text, symbols, ring
+        self.tokens, pos = [], 0
+        while pos < len(text):
+            m = _TOKEN.match(text, pos)
+            if m is None or m.end() == pos:
+                if text[pos:].strip() == "":
+                    break
+                bad = text[pos:].strip()[:20]
+                raise ParseError(f"{text!r}: unexpected {bad!r}")
+            kind = "num" if m.group(1) else "name" if m.group(2) else "op"
+            self.tokens.append((kind, m.group(m.lastindex), m.start(m.lastindex)))
+            pos = m.end()
+        self.i = 0
+
+    def parse(self) -> Poly:
+        if not self.tokens:
+            raise ParseError("empty expression")
+        value = self.sum()
+        if self.i < len(self.tokens):
+            raise ParseError(f"{self.text!r}: unexpected {self._rest()!r}")
+        return value
+
+    def _rest(self) -> str:
+        return self.text[self.tokens[self.i][2]:].strip()[:20] if self.i < len(self.tokens) else ""
+
+    def _peek(self, *ops) -> bool:
+        return self.i < len(self.tokens) and self.tokens[self.i][0] == "op" \
+            and self.tokens[self.i][1] in ops
+
+    @staticmethod
+    def _constant(p: Poly) -> bool:
+        return all(sum(m) == 0 for m in p.monoms())
+
+    def sum(self) -> Poly:
+        value = self.product()
+        while self._peek("+", "-"):
+            op = self.tokens[self.i][1]
+            self.i += 1
+            rhs = self.product()
+            value = value + rhs if op == "+" else value - rhs
+        return value
+
+    def product(self) -> Poly:
+        value = self.unary()
+        while self._peek("*", "/"):
+            op = self.tokens[self.i][1]
+            start = self.tokens[self.i + 1][2] if self.i + 1 < len(self.tokens) else None
+            self.i += 1
+            rhs = self.unary()
+            if op == "*":
+                value = value * rhs
+                continue
+            end = self.tokens[self.i][2] if self.i < len(self.tokens) else len(self.text)
+            divisor = self.text[start:end].strip() if start is not None else ""
+            if not self._constant(rhs):
+                raise ParseError(f"{self.text!r}: division by {divisor!r} is not polynomial")
+            c = rhs.coefficient(0) if not rhs.is_zero() else 0
+            if c == 0:
+                raise ParseError(f"{self.text!r}: division by zero ({divisor!r})")
+            value = value * (1 / flint.fmpq(c))
+        return value
+
+    def unary(self) -> Poly:
+        if self._peek("+", "-"):
+            op = self.tokens[self.i][1]
+            self.i += 1
+            value = self.unary()
+            return -value if op == "-" else value
+        return self.power()
+
+    def power(self) -> Poly:
+        base = self.atom()
+        if self._peek("^", "**"):
+            self.i += 1
+            if self.i < len(self.tokens) and self.tokens[self.i][0] == "num" \
+                    and self.tokens[self.i][1].isdigit():
+                e = int(self.tokens[self.i][1])
+                self.i += 1
+                if self._peek("^", "**"):
+                    raise ParseError(f"{self.text!r}: a chain of powers (use parentheses)")
+                return base ** e
+            raise ParseError(f"{self.text!r}: exponent {self._rest()!r} is not polynomial "
+                             f"(a non-negative integer is needed)")
+        return base
+
+    def atom(self) -> Poly:
+        if self.i >= len(self.tokens):
+            raise ParseError(f"{self.text!r}: ends early")
+        kind, tok, _ = self.tokens[self.i]
+        self.i += 1
+        if kind == "num":
+            if self.i < len(self.tokens) and self.tokens[self.i][0] in ("name", "num"):
+                raise ParseError(f"{self.text!r}: write products with '*' "
+                                 f"({tok}*{self.tokens[self.i][1]})")
+            f = Fraction(tok)
+            return self.ring.from_dict({(0,) * self.ring.nvars(): flint.fmpq(f.numerator,
+                                                                             f.denominator)})
+        if kind == "name":
+            if self._peek("("):
+                raise ParseError(f"{self.text!r}: {tok}(...) is not polynomial")
+            if tok not in self.symbols:
+                raise ParseError(f"{self.text!r}: unknown variable {tok!r}")
+            v = self.symbols[tok]
+            if isinstance(v, flint.fmpq_mpoly):
+                return v
+            return self.ring.from_dict({(0,) * self.ring.nvars(): rational(v)})
+        if tok == "(":
+            value = self.sum()
+            if not self._peek(")"):
+                raise ParseError(f"{self.text!r}: missing ')'")
+            self.i += 1
+            return value
+        raise ParseError(f"{self.text!r}: unexpected {tok!r}")
 
 
 # -- numpy evaluators -----------------------------------------------------------------

@@ -27,9 +27,10 @@ from dataclasses import dataclass, field
 from functools import reduce
 
 import flint
+import numpy as np
 
 from invariants import poly
-from invariants.tensor import Tensor, lie_derivative
+from invariants.tensor import Tensor
 
 #: tensor type -> (p, q, skew)
 TENSOR_TYPES = {
@@ -40,6 +41,10 @@ TENSOR_TYPES = {
     "tensor20": (2, 0, False),
 }
 
+#: a bound on |entries| for exact int64 sums
+_INT64_SAFE = 2**62
+#: below 2^20: flint's nmod_mat is fastest here; used to prove a block has no kernel
+_SMALL_PRIME = 1048573
 _PRIMES = (4611686018427387847, 4611686018427387817, 4611686018427387787,
            4611686018427387733, 4611686018427387709, 4611686018427387701)
 
@@ -62,6 +67,7 @@ class Solution:
     basis: list[Tensor]
     blocks: int
     columns: list = field(repr=False, default_factory=list)
+    weights: tuple = ()
 
     def coordinates(self, T: Tensor) -> list | None:
         """``T`` as a coefficient vector over the unknowns (None if ``T`` is not in the
@@ -83,30 +89,32 @@ def _type(tensor: str):
     return TENSOR_TYPES[tensor]
 
 
-def _basis_tensor(tensor: str, n: int, R, slot, exps) -> Tensor:
-    p, q, skew = _type(tensor)
-    m = poly.monomial(R, exps)
-    comps = {slot: m}
-    if skew:
-        comps[(slot[1], slot[0])] = -m
-    return Tensor(p, q, n, R, comps)
-
-
 def _check_flows(flows) -> None:
     """A non-empty list of fields, each a list of polynomials on one ring, of one size."""
     if isinstance(flows, (str, bytes)) or not isinstance(flows, Sequence) or not flows:
-        raise ValueError("flows: expected a non-empty list of fields (lists of fmpq_mpoly)")
+        raise ValueError("fields: expected a non-empty list of fields (lists of fmpq_mpoly)")
     ring = None
     for i, F in enumerate(flows):
         if isinstance(F, (str, bytes)) or not isinstance(F, Sequence) or not F or not all(
                 isinstance(f, flint.fmpq_mpoly) for f in F):
-            raise ValueError(f"flows[{i}]: expected a list of fmpq_mpoly, got {F!r}"[:200])
+            raise ValueError(f"fields[{i}]: expected a list of fmpq_mpoly, got {F!r}"[:200])
         if len(F) != len(flows[0]):
-            raise ValueError(f"flows[{i}]: {len(F)} components, but flows[0] has "
+            raise ValueError(f"fields[{i}]: {len(F)} components, but fields[0] has "
                              f"{len(flows[0])}")
         ring = F[0].context() if ring is None else ring
         if any(f.context() != ring for f in F):
-            raise ValueError(f"flows[{i}]: polynomials on different rings")
+            raise ValueError(f"fields[{i}]: polynomials on different rings")
+
+
+def _check_weights(weights, n: int) -> tuple[int, ...]:
+    if weights is None:
+        return (1,) * n
+    if isinstance(weights, (str, bytes)) or not isinstance(weights, Sequence) \
+            or len(weights) != n or not all(
+                isinstance(w, numbers.Integral) and not isinstance(w, bool) and w > 0
+                for w in weights):
+        raise ValueError(f"weights: expected {n} positive integers, got {weights!r}"[:200])
+    return tuple(int(w) for w in weights)
 
 
 def _integer_field(F: Sequence[poly.Poly]) -> list[poly.Poly]:
@@ -126,65 +134,173 @@ def sign_symmetries(flows: Sequence[Sequence[poly.Poly]], n: int) -> list[tuple[
     return out
 
 
-def _character(group, key, exps) -> tuple[int, ...]:
-    return tuple(math.prod(D[i] for i in key) * math.prod(D[k] ** e for k, e in enumerate(exps))
-                 for D in group)
+def slot_degree(tensor: str, slot, degree: int, weights) -> int:
+    """The weighted degree of the entry ``slot`` of a tensor of weighted degree ``degree``:
+    ``degree + sum (w_i - 1)`` over the upper indices ``- sum (w_j - 1)`` over the lower
+    ones, so that ``L_F`` (of weight 1) maps the space into the one of ``degree + 1``
+    (with all weights 1 every entry has degree ``degree``)."""
+    p = TENSOR_TYPES[tensor][0]
+    return degree + sum((weights[k] - 1) * (1 if r < p else -1) for r, k in enumerate(slot))
 
 
-def solve(flows: Sequence[Sequence[poly.Poly]], tensor: str, degree: int,
-          n: int | None = None) -> Solution:
-    """Solve ``L_F T = 0`` for every flow ``F`` over tensors of type ``tensor`` whose
-    entries are homogeneous polynomials of degree ``degree`` (flows: lists of
-    ``fmpq_mpoly`` in ``n`` variables, over a ring with exactly ``n`` generators)."""
+def solve(fields: Sequence[Sequence[poly.Poly]], tensor: str, degree: int,
+          weights: Sequence[int] | None = None, *, n: int | None = None,
+          progress=None) -> Solution:
+    """Solve ``L_F T = 0`` for every field ``F`` over tensors of type ``tensor`` whose
+    entries are (weighted-)homogeneous polynomials of weighted degree ``degree``
+    (see :func:`slot_degree`); fields: lists of ``fmpq_mpoly`` in ``n`` variables, over a
+    ring with exactly ``n`` generators. ``weights`` (positive integers, default 1) are
+    those making the fields weighted-homogeneous, ``x_i'`` of weight ``w_i + 1``; any
+    polynomial field is accepted, and the solution is exact either way.
+    ``progress(done, total)`` is told the unknowns solved so far."""
     _type(tensor)
-    _check_flows(flows)
+    _check_flows(fields)
     if isinstance(degree, bool) or not isinstance(degree, numbers.Integral) or degree < 0:
         raise ValueError(f"degree: must be a non-negative integer, got {degree!r}")
     degree = int(degree)
-    n = len(flows[0]) if n is None else n
-    R = flows[0][0].context()
+    n = len(fields[0]) if n is None else n
+    R = fields[0][0].context()
     if R.nvars() != n:
-        raise ValueError(f"flows: ring has {R.nvars()} generators, expected {n} (fix parameters)")
-    flows = [_integer_field(F) for F in flows]
-    jacobians = [[[f.derivative(k) for k in range(n)] for f in F] for F in flows]
+        raise ValueError(f"fields: ring has {R.nvars()} generators, expected {n} "
+                         f"(fix parameters)")
+    weights = _check_weights(weights, n)
+    flows = [_integer_field(F) for F in fields]
     group = sign_symmetries(flows, n)
-    skew = TENSOR_TYPES[tensor][2]
 
-    columns = [(s, m) for s in slots(tensor, n) for m in poly.monomials(n, degree)]
-    # block label -> (column indices, {row key: row index}, {(row, col): value})
+    columns = [(s, m) for s in slots(tensor, n)
+               for m in poly.monomials(n, slot_degree(tensor, s, degree, weights), weights)]
+    A = _equations(flows, tensor, n, columns)
+    labels = _characters(group, columns, n)
     blocks: dict = {}
-    for c, (slot, exps) in enumerate(columns):
-        label = _character(group, slot, exps)
-        cols, rows, entries = blocks.setdefault(label, ([], {}, {}))
-        local = len(cols)
-        cols.append(c)
-        B = _basis_tensor(tensor, n, R, slot, exps)
-        for f_idx, (F, J) in enumerate(zip(flows, jacobians)):
-            for key, v in lie_derivative(F, B, jacobian=J).comps.items():
-                if skew and key[0] > key[1]:
-                    continue  # the image is skew too: keep the upper triangle
-                for m, coeff in zip(v.monoms(), v.coeffs()):
-                    r = rows.setdefault((f_idx, key, m), len(rows))
-                    entries[(r, local)] = entries.get((r, local), 0) + int(coeff)
+    for c, label in enumerate(labels):
+        blocks.setdefault(label, []).append(c)
 
     basis_vectors: list[dict[int, flint.fmpq]] = []
-    equations = 0
-    for cols, _rows, entries in blocks.values():
-        nz_rows = sorted({r for (r, _), v in entries.items() if v})
-        equations += len(nz_rows)
-        index = {r: i for i, r in enumerate(nz_rows)}
-        A = [[0] * len(cols) for _ in nz_rows]
-        for (r, c), v in entries.items():
-            if v:
-                A[index[r]][c] = v
-        for vec in _kernel(A, len(cols)):
+    equations, done = 0, 0
+    for cols in blocks.values():
+        block = A[:, cols]
+        equations += int((np.diff(block.tocsr().indptr) > 0).sum()) if block.nnz else 0
+        for vec in _block_kernel(block):
             basis_vectors.append({cols[c]: x for c, x in enumerate(vec) if x})
+        done += len(cols)
+        if progress is not None:
+            progress(done, len(columns))
     basis_vectors.sort(key=lambda v: min(v))
-    p, q, _ = TENSOR_TYPES[tensor]
     basis = [_assemble(tensor, n, R, columns, v) for v in basis_vectors]
     return Solution(tensor=tensor, degree=degree, n=n, unknowns=len(columns),
                     equations=equations, dimension=len(basis), basis=basis,
-                    blocks=len(blocks), columns=columns)
+                    blocks=len(blocks), columns=columns, weights=weights)
+
+
+def _characters(group, columns, n) -> list[tuple[int, ...]]:
+    """The sign character of each column (slot indices and monomial) under ``group``."""
+    if not columns:
+        return []
+    parity = np.zeros((len(columns), n), dtype=np.int64)
+    for c, (slot, exps) in enumerate(columns):
+        parity[c] = exps
+        for k in slot:
+            parity[c, k] += 1
+    negative = np.array([[d < 0 for d in D] for D in group], dtype=np.int64).T  # n x |G|
+    signs = (parity % 2) @ negative % 2
+    return [tuple(row) for row in signs.tolist()]
+
+
+# the equations ------------------------------------------------------------------------
+
+def _terms(f: poly.Poly, n: int):
+    """Exponents ``(terms, n)`` and integer coefficients of ``f``."""
+    monoms = f.monoms()
+    E = np.array([m[:n] for m in monoms], dtype=np.int64).reshape(len(monoms), n)
+    return E, [int(c) for c in f.coeffs()]
+
+
+def _equations(flows, tensor: str, n: int, columns):
+    """The matrix of ``T -> (L_F T for F in flows)`` on the unknowns ``columns``, as an
+    exact sparse integer matrix (rows: flow, entry of the image, monomial; only the
+    upper triangle of a skew image). Vectorised over the monomials of each slot."""
+    p, q, skew = TENSOR_TYPES[tensor]
+    by_slot: dict = {}
+    for c, (slot, exps) in enumerate(columns):
+        by_slot.setdefault(slot, ([], []))
+        by_slot[slot][0].append(c)
+        by_slot[slot][1].append(exps)
+    parts = []  # (flow, out slot, exponents, column, value) arrays
+
+    def emit(f_idx, out_slot, exps, cols, values, sign):
+        if skew:
+            if out_slot[0] == out_slot[1]:
+                return  # cancels: the image is skew
+            if out_slot[0] > out_slot[1]:
+                out_slot, sign = (out_slot[1], out_slot[0]), -sign
+        parts.append((f_idx, out_slot, exps, cols, values * sign))
+
+    biggest = max((abs(int(c)) for F in flows for f in F for c in f.coeffs()), default=0)
+    top = max((max(e) for _, e in columns), default=0) + 1
+    if biggest * top * 2 * n * (p + q + 1) >= _INT64_SAFE:
+        raise ValueError(f"fields: coefficients too large for exact int64 equations "
+                         f"({biggest.bit_length()} bits after clearing denominators)")
+    for f_idx, F in enumerate(flows):
+        field_terms = [_terms(f, n) for f in F]
+        jac_terms = [[_terms(f.derivative(k), n) for k in range(n)] for f in F]
+        for slot, (cols, exps) in by_slot.items():
+            cols = np.array(cols, dtype=np.int64)
+            E = np.array(exps, dtype=np.int64).reshape(len(exps), n)
+            # the basis tensor x^m e_slot (minus its transpose for a bivector)
+            for key, sign in ([(slot, 1), ((slot[1], slot[0]), -1)] if skew else [(slot, 1)]):
+                for k in range(n):  # transport: F^k d_k x^m
+                    has = E[:, k] > 0
+                    if not has.any():
+                        continue
+                    for a, coeff in zip(*field_terms[k]):
+                        shifted = E[has] + a
+                        shifted[:, k] -= 1
+                        emit(f_idx, key, shifted, cols[has], E[has, k] * coeff, sign)
+                for r, idx in enumerate(key):
+                    for i in range(n):
+                        # upper index: -(d_idx F^i) at slot idx -> i; lower: +(d_i F^idx)
+                        Ta, Tc = jac_terms[i][idx] if r < p else jac_terms[idx][i]
+                        out = key[:r] + (i,) + key[r + 1:]
+                        for b, coeff in zip(Ta, Tc):
+                            emit(f_idx, out, E + b, cols,
+                                 np.full(len(cols), -coeff if r < p else coeff), sign)
+    return _assemble_rows(parts, len(columns), n)
+
+
+def _row_numbers(keys: np.ndarray) -> np.ndarray:
+    """Distinct rows of the integer matrix ``keys`` numbered in sorted order (one int64
+    code per row when the ranges allow, else numpy's row-wise unique)."""
+    span = keys.max(axis=0) + 1
+    if float(np.prod(span.astype(float))) < 2.0**62:
+        code = np.zeros(len(keys), dtype=np.int64)
+        for j, s in enumerate(span):
+            code = code * int(s) + keys[:, j]
+        _, rows = np.unique(code, return_inverse=True)
+    else:
+        _, rows = np.unique(keys, axis=0, return_inverse=True)
+    return rows.reshape(-1)
+
+
+def _assemble_rows(parts, ncols: int, n: int):
+    """Number the distinct (flow, slot, monomial) rows and sum the entries."""
+    import scipy.sparse as sp
+
+    if not parts:
+        return sp.csc_matrix((0, ncols), dtype=np.int64)
+    out_slots = {}
+    for _, out_slot, *_ in parts:
+        out_slots.setdefault(out_slot, len(out_slots))
+    keys = np.concatenate([
+        np.column_stack([np.full(len(e), f), np.full(len(e), out_slots[s]), e])
+        for f, s, e, _, _ in parts])
+    cols = np.concatenate([c for *_, c, _ in parts])
+    values = np.concatenate([v for *_, v in parts]).astype(np.int64)
+    rows = _row_numbers(keys)
+    A = sp.coo_matrix((values, (rows, cols)),
+                      shape=(int(rows.max()) + 1, ncols)).tocsc()
+    A.sum_duplicates()
+    A.eliminate_zeros()
+    return A
 
 
 def _assemble(tensor, n, R, columns, vec: dict) -> Tensor:
@@ -204,12 +320,42 @@ def _assemble(tensor, n, R, columns, vec: dict) -> Tensor:
 
 # exact kernels ------------------------------------------------------------------------
 
-def _kernel(A: list[list[int]], ncols: int) -> list[list[flint.fmpq]]:
+def _block_kernel(A) -> list[list[flint.fmpq]]:
+    """The exact kernel of one block (a sparse int64 matrix) in reduced echelon form.
+
+    ``G = A^T A`` has the kernel of ``A`` over Q (``G v = 0`` gives ``|A v|^2 = 0``) and
+    is square and much smaller. Its rank modulo a small prime is computed first: when
+    it is full, so is the rank over Q (a rank mod p never exceeds it), and the block has
+    no invariant. Otherwise the modular kernels of ``G`` are lifted and verified against
+    ``G`` exactly, as in :func:`_kernel`."""
+    ncols = A.shape[1]
+    A = A.tocsc()
+    if A.nnz == 0:
+        return _kernel([], ncols)
+    norms = np.sqrt(np.asarray(A.multiply(A).sum(axis=0), dtype=float).ravel())
+    if float(norms.max()) ** 2 >= _INT64_SAFE / 2:  # |G_ij| <= |A_i| |A_j|: int64 overflow
+        return _kernel(A.toarray().astype(object).tolist(), ncols)
+    G = (A.T @ A).tocoo()
+    M = flint.nmod_mat(ncols, ncols, _SMALL_PRIME)
+    for i, j, v in zip(G.row.tolist(), G.col.tolist(), G.data.tolist()):
+        M[i, j] = v
+    if M.rank() == ncols:
+        return []
+    Z = flint.fmpz_mat(ncols, ncols)
+    for i, j, v in zip(G.row.tolist(), G.col.tolist(), G.data.tolist()):
+        Z[i, j] = v
+    return _kernel(Z, ncols)
+
+
+def _kernel(A, ncols: int) -> list[list[flint.fmpq]]:
     """A basis of ``{v in Q^ncols : A v = 0}`` in reduced echelon form (free columns
-    carry the identity)."""
-    if not A:
+    carry the identity); ``A`` is rows of integers or an ``fmpz_mat``."""
+    if isinstance(A, flint.fmpz_mat):
+        Z = A
+    elif not A:
         return [[flint.fmpq(int(i == j)) for i in range(ncols)] for j in range(ncols)]
-    Z = flint.fmpz_mat(A)
+    else:
+        Z = flint.fmpz_mat(A)
     residues, modulus, pivots = None, 1, None
     for prime in _PRIMES:
         R, rank = flint.nmod_mat(Z, prime).rref()

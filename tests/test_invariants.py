@@ -226,7 +226,7 @@ def test_solver_rejects_bad_input():
     with pytest.raises(ValueError, match="degree"):
         solver.solve([ROTATION], "scalar", -1)
     from models import clebsch
-    with pytest.raises(ValueError, match="flows"):
+    with pytest.raises(ValueError, match="fields"):
         solver.solve([clebsch.SYMBOLIC.X], "scalar", 2)  # a still symbolic
 
 
@@ -284,10 +284,10 @@ def test_cli_bad_input_exits_2_without_output(run_cli, tmp_path, capsys, args, f
 
 
 @pytest.mark.parametrize("flows, match", [
-    ([[]], r"^flows\[0\]: expected a list of fmpq_mpoly"),
-    ("X", r"^flows: expected a non-empty list"),
-    ([], r"^flows: expected a non-empty list"),
-    ([["abc"]], r"^flows\[0\]: expected a list of fmpq_mpoly"),
+    ([[]], r"^fields\[0\]: expected a list of fmpq_mpoly"),
+    ("X", r"^fields: expected a non-empty list"),
+    ([], r"^fields: expected a non-empty list"),
+    ([["abc"]], r"^fields\[0\]: expected a list of fmpq_mpoly"),
 ])
 def test_solve_refuses_malformed_flows(flows, match):
     with pytest.raises(ValueError, match=match):
@@ -296,7 +296,7 @@ def test_solve_refuses_malformed_flows(flows, match):
 
 def test_solve_names_flows_of_different_sizes_and_takes_numpy_degrees():
     X = ClebschSystem().exact_X
-    with pytest.raises(ValueError, match=r"^flows\[1\]: 3 components, but flows\[0\] has 6"):
+    with pytest.raises(ValueError, match=r"^fields\[1\]: 3 components, but fields\[0\] has 6"):
         solver.solve([X, X[:3]], "scalar", 2)
     with pytest.raises(ValueError, match="^degree:"):
         solver.solve([X], "scalar", True)
