@@ -112,6 +112,18 @@ def monomials(nvars: int, deg: int, weights: Sequence[int] | None = None
     return out
 
 
+def monomial_count(nvars: int, deg: int, weights: Sequence[int] | None = None) -> int:
+    """``len(monomials(nvars, deg, weights))`` without listing them."""
+    w = (1,) * nvars if weights is None else tuple(weights)
+    if deg < 0:
+        return 0
+    counts = [1] + [0] * deg  # monomials in the first k variables, by degree
+    for wk in w:
+        for d in range(wk, deg + 1):
+            counts[d] += counts[d - wk]
+    return counts[deg]
+
+
 def weighted_degree(exps: Sequence[int], weights: Sequence[int]) -> int:
     return sum(e * w for e, w in zip(exps, weights))
 

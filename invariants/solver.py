@@ -143,6 +143,20 @@ def slot_degree(tensor: str, slot, degree: int, weights) -> int:
     return degree + sum((weights[k] - 1) * (1 if r < p else -1) for r, k in enumerate(slot))
 
 
+def unknowns(tensor: str, n: int, degree: int, weights=None) -> list:
+    """The undetermined coefficients ``(slot, exponents)`` of the tensor space."""
+    weights = _check_weights(weights, n)
+    return [(s, m) for s in slots(tensor, n)
+            for m in poly.monomials(n, slot_degree(tensor, s, degree, weights), weights)]
+
+
+def unknown_count(tensor: str, n: int, degree: int, weights=None) -> int:
+    """``len(unknowns(...))``, counted without listing them."""
+    weights = _check_weights(weights, n)
+    return sum(poly.monomial_count(n, slot_degree(tensor, s, degree, weights), weights)
+               for s in slots(tensor, n))
+
+
 def solve(fields: Sequence[Sequence[poly.Poly]], tensor: str, degree: int,
           weights: Sequence[int] | None = None, *, n: int | None = None,
           progress=None) -> Solution:
@@ -167,8 +181,7 @@ def solve(fields: Sequence[Sequence[poly.Poly]], tensor: str, degree: int,
     flows = [_integer_field(F) for F in fields]
     group = sign_symmetries(flows, n)
 
-    columns = [(s, m) for s in slots(tensor, n)
-               for m in poly.monomials(n, slot_degree(tensor, s, degree, weights), weights)]
+    columns = unknowns(tensor, n, degree, weights)
     A = _equations(flows, tensor, n, columns)
     labels = _characters(group, columns, n)
     blocks: dict = {}
@@ -495,18 +508,27 @@ def repair(sol: Solution, T: Tensor, max_wrong: int = 3):
     if (T.p, T.q, T.n) != (p, q, sol.n) or (skew and not T.is_skew()) or not sol.basis:
         return None
     all_slots = slots(sol.tensor, sol.n)
+    weights = sol.weights or (1,) * sol.n
+
+    def right_degree(key, v) -> bool:
+        d = slot_degree(sol.tensor, key, sol.degree, weights)
+        return all(poly.weighted_degree(m[:sol.n], weights) == d for m in v.monoms())
+
     # a component with terms of another degree is wrong whatever else holds
-    forced = {s for s, key in enumerate(all_slots)
-              if any(sum(m[:sol.n]) != sol.degree for m in T[key].monoms())}
-    T = Tensor(p, q, sol.n, T.ring, {k: v for k, v in T.comps.items()
-                                    if all(sum(m[:sol.n]) == sol.degree for m in v.monoms())})
+    forced = {s for s, key in enumerate(all_slots) if not right_degree(key, T[key])}
+    T = Tensor(p, q, sol.n, T.ring, {k: v for k, v in T.comps.items() if right_degree(k, v)})
     target = sol.coordinates(T)
     basis = [sol.coordinates(B) for B in sol.basis]
-    nm = sol.unknowns // len(all_slots)
+    slot_columns = {key: [] for key in all_slots}
+    for c, (key, _) in enumerate(sol.columns):
+        slot_columns[key].append(c)
     # each component's equations [basis coefficients | target], reduced to its row space
     reduced = []
-    for s in range(len(all_slots)):
-        rows = [[b[c] for b in basis] + [target[c]] for c in range(s * nm, (s + 1) * nm)]
+    for key in all_slots:
+        rows = [[b[c] for b in basis] + [target[c]] for c in slot_columns[key]]
+        if not rows:
+            reduced.append([])
+            continue
         E, r = flint.fmpq_mat(rows).rref()
         reduced.append([[E[i, j] for j in range(sol.dimension + 1)] for i in range(r)])
     for size in range(len(forced), max_wrong + 1):

@@ -17,7 +17,9 @@ so that ``[[X, T]] = L_X T`` for a vector field ``X`` and ``[[P, P]]^{ijk} =
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
+from functools import reduce
 
 import flint
 
@@ -139,6 +141,16 @@ class Tensor:
                 if self[tuple(key[i] for i in perm)] != sign * v:
                     return False
         return True
+
+    def primitive(self) -> Tensor:
+        """This tensor times the positive rational making every coefficient of every
+        entry an integer with no common factor (content 1)."""
+        coeffs = [c for v in self.comps.values() for c in v.coeffs()]
+        if not coeffs:
+            return self
+        den = reduce(math.lcm, (int(c.q) for c in coeffs), 1)
+        num = reduce(math.gcd, (int(c.p) for c in coeffs), 0)
+        return self * flint.fmpq(den, num)
 
     def transpose(self) -> Tensor:
         """Swap the two indices of a rank-2 tensor."""

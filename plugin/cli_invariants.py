@@ -7,17 +7,30 @@ import time
 
 from invariants import poly, solver
 from models import ClebschSystem, EulerTop
+from models import polynomial_field as field_files
 from models.clebsch import DEFAULT_A
 from plugin.output import check_writable, write_json
+from plugin.progress import Progress
 
 SYSTEMS = {"clebsch": ClebschSystem, "euler": EulerTop}
 MAX_DEGREE = 8
+#: a field file's tensor space may have at most this many unknowns (degree-8 bivectors
+#: of the Clebsch field have 19305)
+MAX_UNKNOWNS = 50_000
+#: the basis elements printed on the terminal (the JSON has them all)
+SHOWN = 12
 
 EXAMPLE = """\
 examples:
   clebsch invariants --system clebsch --tensor bivector --degree 3 --flows X,Y
+  clebsch invariants --field lagrange_top --tensor scalar --degree 2
+  clebsch invariants --field my_field.json --flows X --tensor vector --degree 2 --json out.json
   clebsch invariants --system clebsch --tensor scalar --degree 2 --flows X --a 1,2,5
-  clebsch invariants --system euler --tensor bivector --degree 1 --flows X --json out.json
+
+A field file (JSON) holds "variables", "field" (one polynomial per variable, or named
+lists {"X": [...], "Y": [...]}), optionally "parameters" {name: rational} and "weights"
+(positive integers making the field weighted-homogeneous: x_i' of weight w_i + 1).
+Ready files: models/fields (clebsch, euler_top, lagrange_top, lotka_volterra).
 """
 
 
@@ -25,32 +38,39 @@ def register(sub):
     p = sub.add_parser(
         "invariants", help="solve L_F T = 0 for polynomial tensor invariants",
         description="Build the linear system L_F T = 0 on the undetermined coefficients of a "
-                    "tensor with homogeneous polynomial entries, for every chosen flow F, and "
-                    "solve it exactly: the number of unknowns and of non-zero equations, and "
-                    "the dimension of the space of invariants.",
+                    "tensor with (weighted-)homogeneous polynomial entries, for every chosen "
+                    "flow F, and solve it exactly: the number of unknowns and of non-zero "
+                    "equations, the dimension of the space of invariants and its basis.",
         epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--system", required=True, metavar="{clebsch,euler}",
-                   help="the system whose flows are used")
+    p.add_argument("--system", default=None, metavar="{clebsch,euler}",
+                   help="a shipped system whose flows are used")
+    p.add_argument("--field", default=None, metavar="FILE",
+                   help="a field file (JSON) by path, or a ready one by name "
+                        f"({', '.join(field_files.available())})")
     p.add_argument("--tensor", required=True, metavar="{" + ",".join(solver.TENSOR_TYPES) + "}",
                    help="scalar, vector field, one-form, skew bivector, or (2,0) tensor with "
                         "no symmetry imposed")
     p.add_argument("--degree", required=True, metavar="D",
-                   help=f"homogeneous degree of the entries (0..{MAX_DEGREE})")
-    p.add_argument("--flows", required=True, metavar="FLOWS",
-                   help="flows the tensor must be invariant under: X, Y or X,Y")
-    p.add_argument("--a", default=",".join(DEFAULT_A), metavar="A1,A2,A3",
-                   help=f"three rationals (default {','.join(DEFAULT_A)})")
-    p.add_argument("--json", default=None, metavar="PATH", help="write the result as JSON")
+                   help=f"(weighted) degree of the entries (0..{MAX_DEGREE} with --system; "
+                        "with a field's weights the weighted degree)")
+    p.add_argument("--flows", default=None, metavar="FLOWS",
+                   help="flows the tensor must be invariant under: X, Y or X,Y (a field file: "
+                        "its flows' names, all of them by default)")
+    p.add_argument("--a", default=None, metavar="A1,A2,A3",
+                   help=f"with --system: three rationals (default {','.join(DEFAULT_A)})")
+    p.add_argument("--json", default=None, metavar="PATH",
+                   help="write the result and the basis as JSON")
     p.set_defaults(func=run)
 
 
-def parse_degree(text: str) -> int:
+def parse_degree(text: str, limit: int | None = MAX_DEGREE) -> int:
     try:
         d = int(str(text).strip())
     except ValueError:
         raise ValueError(f"--degree: not an integer: {text!r}") from None
-    if not 0 <= d <= MAX_DEGREE:
-        raise ValueError(f"--degree: must be between 0 and {MAX_DEGREE}, got {d}")
+    if d < 0 or (limit is not None and d > limit):
+        bound = f"between 0 and {limit}" if limit is not None else "non-negative"
+        raise ValueError(f"--degree: must be {bound}, got {d}")
     return d
 
 
@@ -71,51 +91,96 @@ def system_flows(system) -> dict:
     return {"X": system.exact_X}
 
 
-def parse_flows(text: str, available) -> list[str]:
+def parse_flows(text: str, available, what: str = "system") -> list[str]:
     names = [t.strip() for t in str(text).split(",")]
     for name in names:
         if name not in available:
-            raise ValueError(f"--flows: the system has no flow {name!r} "
+            raise ValueError(f"--flows: the {what} has no flow {name!r} "
                              f"(it has {', '.join(available)}); got {text!r}")
         if names.count(name) > 1:
             raise ValueError(f"--flows: {name!r} is given twice in {text!r}")
     return names
 
 
-def run(args) -> int:
+def basis_json(sol: solver.Solution) -> list:
+    """Each basis element with integer coefficients and content 1: a scalar as its
+    polynomial, a tensor as its non-zero entries ``{"i,j": poly}`` (indices from 1, in
+    the order of the variables)."""
+    out = []
+    for B in sol.basis:
+        B = B.primitive()
+        if B.p + B.q == 0:
+            out.append(str(B[()]))
+        else:
+            out.append({",".join(str(i + 1) for i in key): str(v)
+                        for key, v in sorted(B.comps.items())})
+    return out
+
+
+def _source(args):
+    """``(label, flows by name, weights, the JSON's description of the source)``."""
+    if (args.system is None) == (args.field is None):
+        raise ValueError("--system/--field: give exactly one (a shipped system or a field file)")
+    if args.field is not None:
+        if args.a is not None:
+            raise ValueError("--a: only with --system (a field file sets its own parameters)")
+        F = field_files.load_field(args.field)
+        source = {"field": F.name, "variables": list(F.variables),
+                  "weights": list(F.weights) if F.weights else None,
+                  "parameters": {k: str(v) for k, v in F.parameters.items()}}
+        return f"field {F.name}", F.flows, F.weights, source
     if args.system not in SYSTEMS:
         raise ValueError(f"--system: unknown system {args.system!r}; "
                          f"known: {', '.join(SYSTEMS)}")
+    if args.flows is None:
+        raise ValueError("--flows: required with --system (X, Y or X,Y)")
+    a = parse_a(",".join(DEFAULT_A) if args.a is None else args.a)
+    system = SYSTEMS[args.system](a)
+    a_text = [str(v) for v in a]
+    return (f"{args.system}, a = {', '.join(a_text)}", system_flows(system), None,
+            {"system": args.system, "a": a_text})
+
+
+def run(args) -> int:
     if args.tensor not in solver.TENSOR_TYPES:
         raise ValueError(f"--tensor: unknown tensor type {args.tensor!r}; "
                          f"known: {', '.join(solver.TENSOR_TYPES)}")
-    degree = parse_degree(args.degree)
-    a = parse_a(args.a)
-    system = SYSTEMS[args.system](a)
-    available = system_flows(system)
-    flows = parse_flows(args.flows, available)
+    degree = parse_degree(args.degree, MAX_DEGREE if args.field is None else None)
+    label, available, weights, source = _source(args)
+    what = "system" if args.field is None else "field"
+    flows = list(available) if args.flows is None else parse_flows(args.flows, available, what)
+    fields = [available[f] for f in flows]
+    n = len(fields[0])
+    count = solver.unknown_count(args.tensor, n, degree, weights)
+    if count > MAX_UNKNOWNS:
+        raise ValueError(f"--degree: {degree} gives {count} unknowns, more than "
+                         f"{MAX_UNKNOWNS}")
     if args.json:
         check_writable(args.json, "--json")
 
     start = time.perf_counter()
-    sol = solver.solve([available[f] for f in flows], args.tensor, degree)
+    with Progress("solving", unit="unknowns") as bar:
+        sol = solver.solve(fields, args.tensor, degree, weights, progress=bar)
     seconds = time.perf_counter() - start
 
-    result = {
-        "system": args.system,
-        "tensor": args.tensor,
-        "degree": degree,
-        "flows": flows,
-        "a": [str(v) for v in a],
-        "unknowns": sol.unknowns,
-        "equations": sol.equations,
-        "dimension": sol.dimension,
-        "seconds": round(seconds, 4),
-    }
-    print(f"{args.tensor} invariants of degree {degree} under {','.join(flows)} "
-          f"({args.system}, a = {', '.join(result['a'])})")
+    if "system" in source:
+        result = {"system": source["system"], "tensor": args.tensor, "degree": degree,
+                  "flows": flows, "a": source["a"]}
+    else:
+        result = {**source, "tensor": args.tensor, "degree": degree, "flows": flows}
+    basis = basis_json(sol)
+    result |= {"unknowns": sol.unknowns, "equations": sol.equations,
+               "dimension": sol.dimension, "seconds": round(seconds, 4), "basis": basis}
+    kind = "weighted degree" if weights and any(w != 1 for w in weights) else "degree"
+    print(f"{args.tensor} invariants of {kind} {degree} under {','.join(flows)} ({label})")
     print(f"{'unknowns':>10} {'equations':>10} {'dimension':>10} {'seconds':>10}")
     print(f"{sol.unknowns:>10} {sol.equations:>10} {sol.dimension:>10} {seconds:>10.3f}")
+    for k, element in enumerate(basis[:SHOWN]):
+        text = element if isinstance(element, str) else "; ".join(
+            f"[{key}] {v}" for key, v in element.items())
+        print(f"  {k + 1:>3}: {text if len(text) <= 160 else text[:157] + '...'}")
+    if len(basis) > SHOWN:
+        print(f"  ... {len(basis) - SHOWN} more" + (" (all in --json)" if args.json else ""))
     if args.json:
         write_json(args.json, result)
     return 0

@@ -254,9 +254,12 @@ def test_cli_writes_the_contract_json(run_cli, tmp_path, capsys):
                    "--flows", "X", "--a", "1,2,4", "--json", str(out)) == 0
     data = json.loads(out.read_text())
     assert list(data) == ["system", "tensor", "degree", "flows", "a", "unknowns",
-                          "equations", "dimension", "seconds"]
+                          "equations", "dimension", "seconds", "basis"]
     assert data["dimension"] == 2 and data["unknowns"] == 6 and data["a"] == ["1", "2", "4"]
     assert data["flows"] == ["X"] and data["system"] == "euler"
+    # span{x1^2 + 2 x2^2 + 4 x3^2, |x|^2} in reduced echelon form on the free monomials
+    # x2^2, x3^2 (the last ones), with integer coefficients and content 1
+    assert data["basis"] == ["3*x1^2 + 2*x2^2", "-x1^2 + 2*x3^2"]
     table = capsys.readouterr().out
     assert "unknowns" in table and "dimension" in table
 

@@ -1,0 +1,182 @@
+"""Polynomial vector fields from a file: the input of ``clebsch invariants --field``.
+
+A field file is JSON::
+
+    {"name": "lagrange_top",
+     "variables": ["M1", "M2", "M3", "g1", "g2", "g3"],
+     "parameters": {"mu": "1"},
+     "weights": [1, 1, 1, 2, 2, 2],
+     "field": ["M2*M3/2 + mu*g2", ...]}
+
+``field`` is one polynomial per variable (its time derivative) or, for several flows,
+an object ``{"X": [...], "Y": [...]}`` (a single list is the flow ``X``). Expressions
+use ``+ - * ^``, parentheses, integers, decimals and rationals, the variables and the
+parameters (rational values); they are parsed exactly (:func:`invariants.poly.parse`).
+``weights`` (optional, positive integers) must make every flow weighted-homogeneous:
+each term of ``x_i'`` of weight ``w_i + 1``. Ready files live in ``models/fields``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from invariants import poly
+
+#: the ready field files (installed with the ``models`` package)
+FIELDS_DIR = Path(__file__).resolve().parent / "fields"
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z_0-9]*$")
+_KEYS = ("name", "description", "variables", "parameters", "weights", "field")
+
+
+@dataclass(frozen=True)
+class PolynomialField:
+    """Named flows on ``Q[variables]`` (``flows[name][i]`` is ``x_i'``)."""
+
+    name: str
+    variables: tuple[str, ...]
+    flows: dict
+    weights: tuple[int, ...] | None = None
+    parameters: dict = field(default_factory=dict)
+    description: str = ""
+
+    @property
+    def ring(self) -> poly.Ring:
+        return poly.ring(self.variables)
+
+
+def available() -> list[str]:
+    return sorted(p.stem for p in FIELDS_DIR.glob("*.json"))
+
+
+def find_field(name_or_path: str | os.PathLike, flag: str = "--field") -> Path:
+    """A field file by path, or a ready one in ``models/fields`` by name."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    ready = FIELDS_DIR / f"{name_or_path}.json"
+    if not p.suffix and ready.is_file():
+        return ready
+    if p.exists():
+        raise ValueError(f"{flag}: {str(name_or_path)!r} is not a file")
+    raise ValueError(f"{flag}: {str(name_or_path)!r} is neither a file nor a ready field "
+                     f"(ready: {', '.join(available()) or 'none'})")
+
+
+def load_field(name_or_path: str | os.PathLike, flag: str = "--field") -> PolynomialField:
+    path = find_field(name_or_path, flag)
+    where = f"{flag}: {path.name}"
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{where}: not valid JSON: {exc}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{where}: not a text file") from None
+    except OSError as exc:
+        raise ValueError(f"{where}: cannot read: {exc.strerror}") from None
+    return parse_field(data, where=where, default_name=path.stem)
+
+
+def parse_field(data, where: str = "field file", default_name: str = "field"
+                ) -> PolynomialField:
+    """Check and parse the contents of a field file; every refusal is one line naming
+    the entry (``variables``, ``parameters.mu``, ``weights``, ``field.X[2]``, ...)."""
+    def fail(entry: str, message: str):
+        raise ValueError(f"{where}: {entry}: {message}")
+
+    if not isinstance(data, dict):
+        fail("file", "expected a JSON object with 'variables' and 'field'")
+    for key in data:
+        if key not in _KEYS:
+            fail(str(key), f"unknown entry (known: {', '.join(_KEYS)})")
+    for key in ("variables", "field"):
+        if key not in data:
+            fail(key, "missing")
+
+    variables = data["variables"]
+    if not isinstance(variables, list) or not variables:
+        fail("variables", f"expected a non-empty list of names, got {variables!r}"[:200])
+    for i, v in enumerate(variables):
+        if not isinstance(v, str) or not _NAME.match(v):
+            fail(f"variables[{i}]", f"not a name: {v!r}")
+        if variables.index(v) != i:
+            fail(f"variables[{i}]", f"{v!r} is given twice")
+    n = len(variables)
+
+    parameters = data.get("parameters", {})
+    if not isinstance(parameters, dict):
+        fail("parameters", f"expected an object of name: rational, got {parameters!r}"[:200])
+    values = {}
+    for k, v in parameters.items():
+        if not _NAME.match(k):
+            fail(f"parameters.{k}", "not a name")
+        if k in variables:
+            fail(f"parameters.{k}", "is also a variable")
+        try:
+            if isinstance(v, bool) or not isinstance(v, (int, float, str)):
+                raise TypeError
+            values[k] = poly.rational(v)
+        except (TypeError, ValueError, ZeroDivisionError):
+            fail(f"parameters.{k}", f"not a rational number: {v!r}")
+
+    weights = data.get("weights")
+    if weights is not None:
+        if not isinstance(weights, list) or len(weights) != n or not all(
+                isinstance(w, int) and not isinstance(w, bool) and w > 0 for w in weights):
+            fail("weights", f"expected {n} positive integers (one per variable), "
+                            f"got {weights!r}"[:200])
+        weights = tuple(weights)
+
+    raw = data["field"]
+    if isinstance(raw, list):
+        raw_flows, label = {"X": raw}, (lambda name: "field")
+    elif isinstance(raw, dict) and raw:
+        raw_flows, label = raw, (lambda name: f"field.{name}")
+    else:
+        fail("field", "expected a list of polynomials (one per variable) or an object "
+                      "of named lists")
+    R = poly.ring(tuple(variables))
+    symbols = dict(zip(variables, R.gens())) | values
+    flows = {}
+    for name, comps in raw_flows.items():
+        entry = label(name)
+        if not _NAME.match(name):
+            fail(entry, "a flow's name must be a name (letters, digits, _)")
+        if not isinstance(comps, list):
+            fail(entry, f"expected a list of {n} polynomials, got {comps!r}"[:200])
+        if len(comps) != n:
+            fail(entry, f"{len(comps)} components for {n} variables")
+        F = []
+        for i, text in enumerate(comps):
+            try:
+                f = poly.parse(text, symbols, R)
+            except poly.ParseError as exc:
+                fail(f"{entry}[{i}] ({variables[i]}')", str(exc))
+            bad = _off_weight(f, weights[i] + 1, weights) if weights is not None else None
+            if bad is not None:
+                fail(f"{entry}[{i}] ({variables[i]}')",
+                     f"the term {R.term(exp_vec=bad[0], coeff=bad[1])} has weight {bad[2]}, "
+                     f"but {variables[i]}' must have weight w({variables[i]}) + 1 = "
+                     f"{weights[i] + 1} (not weighted-homogeneous)")
+            F.append(f)
+        flows[name] = F
+    name = data.get("name", default_name)
+    if not isinstance(name, str):
+        fail("name", f"expected a string, got {name!r}")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        fail("description", "expected a string")
+    return PolynomialField(name=name, variables=tuple(variables), flows=flows,
+                           weights=weights, parameters=values, description=description)
+
+
+def _off_weight(f: poly.Poly, want: int, weights):
+    """The first term of ``f`` whose weight is not ``want``: ``(exponents, coeff, weight)``."""
+    for m, c in zip(f.monoms(), f.coeffs()):
+        w = poly.weighted_degree(m, weights)
+        if w != want:
+            return tuple(m), c, w
+    return None

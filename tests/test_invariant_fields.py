@@ -1,0 +1,263 @@
+"""Any polynomial field as input: the parser, field files, weighted-homogeneous tensor
+spaces, and ``clebsch invariants --field``."""
+
+import json
+import math
+
+import flint
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from invariants import poly, solver
+from invariants.tensor import Tensor, lie_derivative
+from models import ClebschSystem, EulerTop
+from models import polynomial_field as pf
+from plugin import cli
+
+R3 = poly.ring(("x", "y", "z"))
+
+
+# -- the parser -------------------------------------------------------------------------
+
+@st.composite
+def polys(draw):
+    terms = draw(st.lists(st.tuples(st.tuples(*[st.integers(0, 3)] * 3),
+                                    st.fractions(max_denominator=50)), max_size=5))
+    d = {}
+    for e, c in terms:
+        d[e] = d.get(e, 0) + flint.fmpq(c.numerator, c.denominator)
+    return R3.from_dict(d)
+
+
+@settings(max_examples=50, deadline=None)
+@given(polys())
+def test_parse_reads_back_what_flint_writes(p):
+    assert poly.parse(str(p), dict(zip(("x", "y", "z"), R3.gens())), R3) == p
+
+
+def test_parse_is_exact_and_substitutes_parameters():
+    x, y, z = R3.gens()
+    symbols = {"x": x, "y": y, "z": z, "a": "3/7"}
+    assert poly.parse("-(x + y)^2 * 3/7 - 0.25*z**2 + a*x/2", symbols, R3) == \
+        -(x + y) ** 2 * flint.fmpq(3, 7) - z**2 / 4 + flint.fmpq(3, 14) * x
+
+
+@pytest.mark.parametrize("text, words", [
+    ("x/y", "division by 'y'"), ("x^-1", "exponent"), ("x^(1/2)", "exponent"),
+    ("sin(x)", "sin(...)"), ("q*x", "unknown variable 'q'"), ("2x", "'*'"),
+    ("(x + y", "missing ')'"), ("x $ y", "'$ y'"), ("", "empty"), ("x/0", "division by zero"),
+])
+def test_parse_names_what_is_not_a_polynomial(text, words):
+    with pytest.raises(poly.ParseError) as exc:
+        poly.parse(text, {"x": R3.gens()[0], "y": R3.gens()[1]}, R3)
+    assert words in str(exc.value)
+
+
+def test_weighted_monomials_and_slot_degrees():
+    # weights (1, 1, 2): weight-4 monomials x^a y^b z^c with a + b + 2c = 4
+    assert len(poly.monomials(3, 4, (1, 1, 2))) == 5 + 3 + 1
+    assert poly.monomial_count(6, 8) == 1287 == len(poly.monomials(6, 8))
+    w = (1, 2)
+    # a vector field of weighted degree 2 has x' of weight 2 and y' of weight 3
+    assert [solver.slot_degree("vector", (i,), 2, w) for i in (0, 1)] == [2, 3]
+    assert solver.slot_degree("oneform", (1,), 3, w) == 2  # d(weight 3) along y: 3 - 1
+    assert solver.slot_degree("bivector", (0, 1), 2, w) == 3
+
+
+def test_primitive_tensors_have_integer_coprime_coefficients():
+    x, y, _ = R3.gens()
+    T = Tensor(1, 0, 3, R3, {(0,): x * flint.fmpq(2, 3), (1,): y * flint.fmpq(-4, 9)})
+    P = T.primitive()
+    assert P == T * flint.fmpq(9, 2)  # 3 x, -2 y
+    assert Tensor.scalar(flint.fmpq(-1, 2) * x, 3).primitive()[()] == -x
+
+
+# -- field files ------------------------------------------------------------------------
+
+def test_the_ready_clebsch_and_euler_files_are_the_shipped_fields():
+    clebsch = pf.load_field("clebsch")
+    system = ClebschSystem()
+    assert clebsch.flows["X"] == system.exact_X and clebsch.flows["Y"] == system.exact_Y
+    assert pf.load_field("euler_top").flows["X"] == EulerTop().exact_X
+    assert set(pf.available()) >= {"clebsch", "euler_top", "lagrange_top", "lotka_volterra"}
+
+
+@pytest.mark.parametrize("tensor, degree, flows, dim", [
+    # the dimensions test_reproduction.py and test_invariants.py check on the shipped system
+    ("scalar", 2, "X", 4), ("vector", 2, "X", 2), ("bivector", 1, "XY", 2),
+    ("bivector", 2, "XY", 0), ("bivector", 3, "XY", 10), ("bivector", 3, "X", 11),
+    ("bivector", 3, "Y", 11), ("tensor20", 1, "XY", 2), ("tensor20", 2, "XY", 0),
+    ("tensor20", 3, "XY", 10), ("tensor20", 3, "X", 11), ("tensor20", 3, "Y", 11),
+])
+def test_the_clebsch_file_gives_the_known_dimensions(tensor, degree, flows, dim):
+    F = pf.load_field("clebsch")
+    sol = solver.solve([F.flows[f] for f in flows], tensor, degree, F.weights)
+    assert sol.dimension == dim
+    assert sol.unknowns == len(solver.slots(tensor, 6)) * len(poly.monomials(6, degree))
+
+
+def test_the_euler_file_gives_the_two_integrals_and_bivectors():
+    F = pf.load_field("euler_top")
+    top = EulerTop()
+    sol = solver.solve([F.flows["X"]], "scalar", 2, F.weights)
+    assert sol.dimension == 2
+    assert solver.spans(sol, [Tensor.scalar(f, 3) for f in top.exact_integrals])
+    lin = solver.solve([F.flows["X"]], "bivector", 1, F.weights)
+    assert all(solver.contains(lin, Tensor.bivector(top.exact_bivector(k))) for k in (1, 2))
+
+
+def test_lagrange_top_integrals_lie_in_the_invariants_of_their_weights():
+    F = pf.load_field("lagrange_top")
+    X = F.flows["X"]
+    M1, M2, M3, g1, g2, g3 = F.ring.gens()
+    # I = (1, 1, 2), mu = 1: H = (M1^2 + M2^2)/2 + M3^2/4 + g3; Casimirs g.g and M.g
+    H = (M1**2 + M2**2) / 2 + M3**2 / 4 + g3
+    for f, weight in ((M3, 1), (H, 2), (M1 * g1 + M2 * g2 + M3 * g3, 3),
+                      (g1**2 + g2**2 + g3**2, 4)):
+        sol = solver.solve([X], "scalar", weight, F.weights)
+        assert solver.contains(sol, Tensor.scalar(f, 6)), (str(f), weight)
+    assert solver.solve([X], "scalar", 1, F.weights).dimension == 1  # M3 alone
+    assert solver.solve([X], "scalar", 2, F.weights).dimension == 2  # H and M3^2
+    # a term of the wrong weight is not in the space: M3 is not of weight 2
+    assert not solver.contains(solver.solve([X], "scalar", 2, F.weights), Tensor.scalar(M3, 6))
+
+
+def test_lotka_volterra_integrals_and_poisson_bivector():
+    F = pf.load_field("lotka_volterra")
+    X = F.flows["X"]
+    x1, x2, x3 = F.ring.gens()
+    assert solver.spans(solver.solve([X], "scalar", 1), [Tensor.scalar(x1 + x2 + x3, 3)])
+    sol = solver.solve([X], "scalar", 4)
+    assert solver.spans(sol, [Tensor.scalar((x1 + x2 + x3) ** 4, 3),
+                              Tensor.scalar(x1 * x2 * x3**2, 3)])
+    # A = [[0, c, -b], [-c, 0, a], [b, -a, 0]] with (a, b, c) = (1, 1, 2): P^ij = A_ij x_i x_j
+    zero = x1 - x1
+    P = Tensor.bivector([[zero, 2 * x1 * x2, -x1 * x3], [-2 * x1 * x2, zero, x2 * x3],
+                         [x1 * x3, -x2 * x3, zero]])
+    assert solver.contains(solver.solve([X], "bivector", 2), P)
+
+
+@pytest.mark.parametrize("name, tensor, degree, flows", [
+    ("lagrange_top", "scalar", 4, ("X",)), ("lagrange_top", "vector", 2, ("X",)),
+    ("lagrange_top", "bivector", 1, ("X",)), ("lagrange_top", "oneform", 3, ("X",)),
+    ("lotka_volterra", "tensor20", 2, ("X",)), ("clebsch", "bivector", 3, ("X", "Y")),
+    ("euler_top", "oneform", 3, ("X",)),
+])
+def test_every_basis_element_is_invariant_identically(name, tensor, degree, flows):
+    """L_F T computed by the tensor calculus (not by the solver's equations) vanishes."""
+    F = pf.load_field(name)
+    sol = solver.solve([F.flows[f] for f in flows], tensor, degree, F.weights)
+    assert sol.dimension > 0
+    for B in sol.basis:
+        assert not B.is_zero()
+        assert all(lie_derivative(F.flows[f], B).is_zero() for f in flows)
+
+
+def test_solve_refuses_bad_weights():
+    X = pf.load_field("lagrange_top").flows["X"]
+    for bad in ((1, 1), (1, 1, 1, 2, 2, 0), "112222", (1, 1, 1, 2, 2, 2.0)):
+        with pytest.raises(ValueError, match="^weights:"):
+            solver.solve([X], "scalar", 2, bad)
+
+
+# -- the command line -------------------------------------------------------------------
+
+@pytest.fixture
+def run_cli(monkeypatch):
+    monkeypatch.setattr(cli, "SUBCOMMANDS", {"invariants": "plugin.cli_invariants"})
+    return lambda *args: cli.main(["invariants", *args])
+
+
+def _tensor_from_json(element, tensor, F):
+    symbols = dict(zip(F.variables, F.ring.gens()))
+    p, q, _ = solver.TENSOR_TYPES[tensor]
+    if isinstance(element, str):
+        return Tensor.scalar(poly.parse(element, symbols, F.ring), len(F.variables))
+    comps = {tuple(int(i) - 1 for i in key.split(",")): poly.parse(v, symbols, F.ring)
+             for key, v in element.items()}
+    return Tensor(p, q, len(F.variables), F.ring, comps)
+
+
+@pytest.mark.parametrize("name, tensor, degree, flows", [
+    ("lagrange_top", "scalar", 3, None), ("clebsch", "bivector", 1, "X,Y"),
+    ("lotka_volterra", "bivector", 2, None),
+])
+def test_cli_field_json_basis_is_exact_and_primitive(run_cli, tmp_path, capsys, name, tensor,
+                                                     degree, flows):
+    out = tmp_path / "inv.json"
+    args = ["--field", name, "--tensor", tensor, "--degree", str(degree), "--json", str(out)]
+    assert run_cli(*args, *(["--flows", flows] if flows else [])) == 0
+    data = json.loads(out.read_text())
+    assert list(data) == ["field", "variables", "weights", "parameters", "tensor", "degree",
+                          "flows", "unknowns", "equations", "dimension", "seconds", "basis"]
+    F = pf.load_field(name)
+    assert data["variables"] == list(F.variables) and data["dimension"] == len(data["basis"])
+    for element in data["basis"]:
+        T = _tensor_from_json(element, tensor, F)
+        coeffs = [c for v in T.comps.values() for c in v.coeffs()]
+        assert all(c.q == 1 for c in coeffs)
+        assert math.gcd(*(int(c.p) for c in coeffs)) == 1
+        if tensor == "bivector":
+            assert T.is_skew()
+        assert all(lie_derivative(F.flows[f], T).is_zero() for f in data["flows"])
+    assert "invariants" in capsys.readouterr().out
+
+
+def test_cli_the_clebsch_file_answers_as_the_shipped_system(run_cli, tmp_path):
+    a, b = tmp_path / "file.json", tmp_path / "shipped.json"
+    assert run_cli("--field", "clebsch", "--flows", "X,Y", "--tensor", "bivector",
+                   "--degree", "3", "--json", str(a)) == 0
+    assert run_cli("--system", "clebsch", "--flows", "X,Y", "--tensor", "bivector",
+                   "--degree", "3", "--json", str(b)) == 0
+    fa, fb = json.loads(a.read_text()), json.loads(b.read_text())
+    assert fa["dimension"] == fb["dimension"] == 10 and fa["basis"] == fb["basis"]
+    assert (fa["unknowns"], fa["equations"]) == (fb["unknowns"], fb["equations"])
+
+
+def _edit(tmp_path, change):
+    data = json.loads(pf.find_field("lagrange_top").read_text())
+    change(data)
+    path = tmp_path / "field.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+@pytest.mark.parametrize("change, words", [
+    (lambda d: d["field"].__setitem__(0, "M2*M3/M1"), ["field[0]", "division by 'M1'"]),
+    (lambda d: d["field"].__setitem__(1, "exp(g1)"), ["field[1]", "exp(...)"]),
+    (lambda d: d["field"].__setitem__(2, "q*M1"), ["field[2]", "unknown variable 'q'"]),
+    (lambda d: d["field"].pop(), ["field:", "5 components for 6 variables"]),
+    (lambda d: d["field"].__setitem__(3, "g2*M3 + M1"), ["field[3]", "the term M1 has weight 1"]),
+    (lambda d: d.__setitem__("weights", [1, 1, 1, 2, 2]), ["weights:"]),
+    (lambda d: d["parameters"].__setitem__("mu", "x"), ["parameters.mu:"]),
+    (lambda d: d.__setitem__("variables", ["M1", "M1", "M3", "g1", "g2", "g3"]),
+     ["variables[1]"]),
+    (lambda d: d.pop("field"), ["field: missing"]),
+])
+def test_cli_bad_field_files_exit_2_naming_the_entry(run_cli, tmp_path, capsys, change, words):
+    path = _edit(tmp_path, change)
+    out = tmp_path / "inv.json"
+    assert run_cli("--field", str(path), "--tensor", "scalar", "--degree", "2",
+                   "--json", str(out)) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and all(w in err[0] for w in words), err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("args, flag", [
+    (["--field", "no_such_field"], "--field"),
+    (["--field", "lagrange_top", "--flows", "Y"], "--flows"),
+    (["--field", "lagrange_top", "--a", "1,2,3"], "--a"),
+    (["--field", "lagrange_top", "--system", "clebsch"], "--system/--field"),
+    ([], "--system/--field"),
+    (["--system", "clebsch"], "--flows"),
+    (["--field", "lagrange_top", "--degree", "60"], "--degree"),
+])
+def test_cli_field_mode_bad_arguments(run_cli, capsys, args, flag):
+    base = {"--tensor": "scalar", "--degree": "2"}
+    given = dict(zip(args[::2], args[1::2]))
+    argv = [x for k, v in {**base, **given}.items() for x in (k, v)]
+    assert run_cli(*argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and flag in err[0], err
