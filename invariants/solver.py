@@ -337,10 +337,9 @@ def _block_kernel(A) -> list[list[flint.fmpq]]:
     """The exact kernel of one block (a sparse int64 matrix) in reduced echelon form.
 
     ``G = A^T A`` has the kernel of ``A`` over Q (``G v = 0`` gives ``|A v|^2 = 0``) and
-    is square and much smaller. Its rank modulo a small prime is computed first: when
-    it is full, so is the rank over Q (a rank mod p never exceeds it), and the block has
-    no invariant. Otherwise the modular kernels of ``G`` are lifted and verified against
-    ``G`` exactly, as in :func:`_kernel`."""
+    is square and much smaller. Its echelon form modulo a small prime (where flint is
+    fastest) comes first: a full rank proves the block has no invariant; otherwise its
+    residues join those of the 62-bit primes in :func:`_kernel`."""
     ncols = A.shape[1]
     A = A.tocsc()
     if A.nnz == 0:
@@ -349,18 +348,13 @@ def _block_kernel(A) -> list[list[flint.fmpq]]:
     if float(norms.max()) ** 2 >= _INT64_SAFE / 2:  # |G_ij| <= |A_i| |A_j|: int64 overflow
         return _kernel(A.toarray().astype(object).tolist(), ncols)
     G = (A.T @ A).tocoo()
-    M = flint.nmod_mat(ncols, ncols, _SMALL_PRIME)
-    for i, j, v in zip(G.row.tolist(), G.col.tolist(), G.data.tolist()):
-        M[i, j] = v
-    if M.rank() == ncols:
-        return []
     Z = flint.fmpz_mat(ncols, ncols)
     for i, j, v in zip(G.row.tolist(), G.col.tolist(), G.data.tolist()):
         Z[i, j] = v
-    return _kernel(Z, ncols)
+    return _kernel(Z, ncols, (_SMALL_PRIME, *_PRIMES))
 
 
-def _kernel(A, ncols: int) -> list[list[flint.fmpq]]:
+def _kernel(A, ncols: int, primes=_PRIMES) -> list[list[flint.fmpq]]:
     """A basis of ``{v in Q^ncols : A v = 0}`` in reduced echelon form (free columns
     carry the identity); ``A`` is rows of integers or an ``fmpz_mat``."""
     if isinstance(A, flint.fmpz_mat):
@@ -370,8 +364,10 @@ def _kernel(A, ncols: int) -> list[list[flint.fmpq]]:
     else:
         Z = flint.fmpz_mat(A)
     residues, modulus, pivots = None, 1, None
-    for prime in _PRIMES:
+    for prime in primes:
         R, rank = flint.nmod_mat(Z, prime).rref()
+        if rank == ncols:
+            return []  # the rank over Q is at least the rank mod p
         piv = _pivots(R, rank, ncols)
         if pivots is None or len(piv) > len(pivots):  # a larger rank: the earlier prime was bad
             pivots, modulus = piv, 1
