@@ -1,19 +1,21 @@
-"""Tensor invariants by undetermined coefficients: ``L_F T = 0`` for given flows.
+"""Tensor invariants by undetermined coefficients: ``L_F T = 0`` for given fields.
 
-The unknown tensor ``T`` has homogeneous polynomial entries of a given degree; each
-unknown is one coefficient ``(component, monomial)``. The Lie derivative is linear
-in ``T``, so applying it to every basis tensor gives the columns of an exact integer
-matrix (the flows are first scaled to integer coefficients, which leaves the
-kernel unchanged).
+The unknown tensor ``T`` has (weighted-)homogeneous polynomial entries of a given
+degree; each unknown is one coefficient ``(component, monomial)``. The Lie derivative
+is linear in ``T``: its matrix on the unknowns is assembled at once, sparse and exact
+over Z, vectorised over the monomials of each component (the fields are first scaled
+to integer coefficients, which leaves the kernel unchanged).
 
-The flows are equivariant under the sign changes ``x -> D x`` (``D`` diagonal
+The fields are equivariant under the sign changes ``x -> D x`` (``D`` diagonal
 ``+-1``) found from their monomials; the Lie derivative then maps each character
-of that group into itself, so the matrix splits into independent blocks. Each
-block's kernel is computed modulo a 62-bit prime, lifted to Q by rational
-reconstruction and verified exactly over Z. Since the rank modulo a prime never
-exceeds the rank over Q, a verified lift of the full modular kernel *is* the
-rational kernel: the dimension is exact, not a guess. A prime that fails (it
-divides a minor, or the lift does not verify) is replaced by the next one, and
+of that group into itself, so the matrix splits into independent blocks. Each block
+``A`` is solved through ``G = A^T A``, which has the same kernel over Q and is square:
+its kernel is computed modulo primes (a small one first, where flint is fastest, then
+62-bit ones), lifted to Q by rational reconstruction and verified exactly over Z.
+Since the rank modulo a prime never exceeds the rank over Q, a full modular rank
+proves there is no kernel, and a verified lift of the full modular kernel *is* the
+rational kernel: the dimension is exact, not a guess. A prime that fails (it divides
+a minor, or the lift does not verify) is replaced by the next one, and
 ``fmpz_mat.nullspace`` is the last resort.
 """
 
@@ -28,6 +30,7 @@ from functools import reduce
 
 import flint
 import numpy as np
+import scipy.sparse as sp
 
 from invariants import poly
 from invariants.tensor import Tensor
@@ -124,13 +127,24 @@ def _integer_field(F: Sequence[poly.Poly]) -> list[poly.Poly]:
     return [f * c for f in F]
 
 
+def _sign_generators(flows, n: int) -> list[tuple[int, ...]]:
+    """A basis over GF(2) of the sign changes ``s`` (``D_k = (-1)^s_k``) keeping every
+    flow: ``sum_k m_k s_k = s_i mod 2`` for each term ``x^m`` of ``F^i``."""
+    rows = {tuple((e + (k == i)) % 2 for k, e in enumerate(m[:n]))
+            for F in flows for i, f in enumerate(F) for m in f.monoms()}
+    if not rows:
+        return [tuple(int(k == j) for k in range(n)) for j in range(n)]
+    X, nullity = flint.nmod_mat([list(r) for r in rows], 2).nullspace()
+    return [tuple(int(X[k, j]) for k in range(n)) for j in range(nullity)]
+
+
 def sign_symmetries(flows: Sequence[Sequence[poly.Poly]], n: int) -> list[tuple[int, ...]]:
     """All ``D`` in ``{+1, -1}^n`` with ``F(D x) = D F(x)`` for every flow."""
+    gens = _sign_generators(flows, n)
     out = []
-    for D in itertools.product((1, -1), repeat=n):
-        if all(math.prod(D[k] ** e for k, e in enumerate(m[:n])) == D[i]
-               for F in flows for i, f in enumerate(F) for m in f.monoms()):
-            out.append(D)
+    for pick in itertools.product((0, 1), repeat=len(gens)):
+        s = [sum(c * g[k] for c, g in zip(pick, gens)) % 2 for k in range(n)]
+        out.append(tuple(-1 if b else 1 for b in s))
     return out
 
 
@@ -179,11 +193,11 @@ def solve(fields: Sequence[Sequence[poly.Poly]], tensor: str, degree: int,
                          f"(fix parameters)")
     weights = _check_weights(weights, n)
     flows = [_integer_field(F) for F in fields]
-    group = sign_symmetries(flows, n)
+    generators = _sign_generators(flows, n)
 
     columns = unknowns(tensor, n, degree, weights)
     A = _equations(flows, tensor, n, columns)
-    labels = _characters(group, columns, n)
+    labels = _characters(generators, columns, n)
     blocks: dict = {}
     for c, label in enumerate(labels):
         blocks.setdefault(label, []).append(c)
@@ -205,8 +219,9 @@ def solve(fields: Sequence[Sequence[poly.Poly]], tensor: str, degree: int,
                     blocks=len(blocks), columns=columns, weights=weights)
 
 
-def _characters(group, columns, n) -> list[tuple[int, ...]]:
-    """The sign character of each column (slot indices and monomial) under ``group``."""
+def _characters(generators, columns, n) -> list[tuple[int, ...]]:
+    """The sign character of each column (slot indices and monomial), by its values on
+    the generators of the sign group (``1`` for ``-1``)."""
     if not columns:
         return []
     parity = np.zeros((len(columns), n), dtype=np.int64)
@@ -214,9 +229,8 @@ def _characters(group, columns, n) -> list[tuple[int, ...]]:
         parity[c] = exps
         for k in slot:
             parity[c, k] += 1
-    negative = np.array([[d < 0 for d in D] for D in group], dtype=np.int64).T  # n x |G|
-    signs = (parity % 2) @ negative % 2
-    return [tuple(row) for row in signs.tolist()]
+    G = np.array(generators, dtype=np.int64).reshape(len(generators), n).T
+    return [tuple(row) for row in ((parity % 2) @ G % 2).tolist()]
 
 
 # the equations ------------------------------------------------------------------------
@@ -277,7 +291,7 @@ def _equations(flows, tensor: str, n: int, columns):
                         for b, coeff in zip(Ta, Tc):
                             emit(f_idx, out, E + b, cols,
                                  np.full(len(cols), -coeff if r < p else coeff), sign)
-    return _assemble_rows(parts, len(columns), n)
+    return _assemble_rows(parts, len(columns))
 
 
 def _row_numbers(keys: np.ndarray) -> np.ndarray:
@@ -294,10 +308,8 @@ def _row_numbers(keys: np.ndarray) -> np.ndarray:
     return rows.reshape(-1)
 
 
-def _assemble_rows(parts, ncols: int, n: int):
+def _assemble_rows(parts, ncols: int):
     """Number the distinct (flow, slot, monomial) rows and sum the entries."""
-    import scipy.sparse as sp
-
     if not parts:
         return sp.csc_matrix((0, ncols), dtype=np.int64)
     out_slots = {}
