@@ -121,6 +121,19 @@ def test_lagrange_top_integrals_lie_in_the_invariants_of_their_weights():
     assert solver.solve([X], "scalar", 2, F.weights).dimension == 2  # H and M3^2
     # a term of the wrong weight is not in the space: M3 is not of weight 2
     assert not solver.contains(solver.solve([X], "scalar", 2, F.weights), Tensor.scalar(M3, 6))
+    # X itself (x_i' of weight w_i + 1) is a vector field of weighted degree 2, and dH of
+    # weighted degree 1 (d_i H of weight 2 - w_i) a one-form invariant under X
+    assert solver.contains(solver.solve([X], "vector", 2, F.weights), Tensor.vector(X))
+    dH = Tensor.oneform([H.derivative(k) for k in range(6)])
+    assert solver.contains(solver.solve([X], "oneform", 1, F.weights), dH)
+
+
+def test_solve_reports_progress_by_unknowns():
+    F = pf.load_field("clebsch")
+    seen = []
+    sol = solver.solve([F.flows["X"]], "bivector", 2, progress=lambda d, t: seen.append((d, t)))
+    assert len(seen) == sol.blocks and seen[-1] == (sol.unknowns, sol.unknowns)
+    assert all(a[0] < b[0] for a, b in zip(seen, seen[1:]))
 
 
 def test_lotka_volterra_integrals_and_poisson_bivector():
