@@ -1,7 +1,38 @@
 """What is simulated: the Clebsch system, the Euler top, Kirchhoff bodies, ellipsoids."""
 
+import json
+import os
+from pathlib import Path
+
 from models.clebsch import ClebschSystem
 from models.euler_top import EulerTop
 from models.kirchhoff import KirchhoffBody
 
-__all__ = ["ClebschSystem", "EulerTop", "KirchhoffBody"]
+__all__ = ["ClebschSystem", "EulerTop", "KirchhoffBody", "read_json", "ready_file"]
+
+
+def ready_file(name_or_path: str | os.PathLike, folder: Path, flag: str, kind: str) -> Path:
+    """A file by path, or a ready ``<name>.json`` in ``folder`` (a ready ``kind``) by name."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    ready = folder / f"{name_or_path}.json"
+    if not p.suffix and ready.is_file():
+        return ready
+    if p.exists():
+        raise ValueError(f"{flag}: {str(name_or_path)!r} is not a file")
+    names = sorted(q.stem for q in folder.glob("*.json"))
+    raise ValueError(f"{flag}: {str(name_or_path)!r} is neither a file nor a ready {kind} "
+                     f"(ready: {', '.join(names) or 'none'})")
+
+
+def read_json(path: Path, flag: str):
+    """The contents of a JSON file; a file that cannot be read is one line naming ``flag``."""
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{flag}: {str(path)!r} is not valid JSON: {exc}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{flag}: {str(path)!r} is not a text file") from None
+    except OSError as exc:
+        raise ValueError(f"{flag}: cannot read {str(path)!r}: {exc.strerror}") from None

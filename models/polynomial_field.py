@@ -18,12 +18,12 @@ each term of ``x_i'`` of weight ``w_i + 1``. Ready files live in ``models/fields
 
 from __future__ import annotations
 
-import json
 import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import models
 from invariants import poly
 
 #: the ready field files (installed with the ``models`` package)
@@ -54,30 +54,13 @@ def available() -> list[str]:
 
 def find_field(name_or_path: str | os.PathLike, flag: str = "--field") -> Path:
     """A field file by path, or a ready one in ``models/fields`` by name."""
-    p = Path(name_or_path)
-    if p.is_file():
-        return p
-    ready = FIELDS_DIR / f"{name_or_path}.json"
-    if not p.suffix and ready.is_file():
-        return ready
-    if p.exists():
-        raise ValueError(f"{flag}: {str(name_or_path)!r} is not a file")
-    raise ValueError(f"{flag}: {str(name_or_path)!r} is neither a file nor a ready field "
-                     f"(ready: {', '.join(available()) or 'none'})")
+    return models.ready_file(name_or_path, FIELDS_DIR, flag, "field")
 
 
 def load_field(name_or_path: str | os.PathLike, flag: str = "--field") -> PolynomialField:
     path = find_field(name_or_path, flag)
-    where = f"{flag}: {path.name}"
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{where}: not valid JSON: {exc}") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"{where}: not a text file") from None
-    except OSError as exc:
-        raise ValueError(f"{where}: cannot read: {exc.strerror}") from None
-    return parse_field(data, where=where, default_name=path.stem)
+    data = models.read_json(path, flag)
+    return parse_field(data, where=f"{flag}: {path.name}", default_name=path.stem)
 
 
 def parse_field(data, where: str = "field file", default_name: str = "field"

@@ -293,25 +293,12 @@ def parse_spec(data, where: str = "spec", folder: str | os.PathLike = ".") -> Sp
 
 def find_spec(name_or_path: str | os.PathLike) -> Path:
     """A spec file by path, or a ready one in ``models/sweeps`` by name."""
-    p = Path(name_or_path)
-    if p.is_file():
-        return p
-    ready = SWEEPS_DIR / f"{name_or_path}.json"
-    if not p.suffix and ready.is_file():
-        return ready
-    names = sorted(q.stem for q in SWEEPS_DIR.glob("*.json"))
-    raise ValueError(f"--spec: {str(name_or_path)!r} is neither a file nor a ready spec "
-                     f"(ready: {', '.join(names) or 'none'})")
+    return model_layer.ready_file(name_or_path, SWEEPS_DIR, "--spec", "spec")
 
 
 def load_spec(name_or_path: str | os.PathLike) -> Spec:
     path = find_spec(name_or_path)
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"--spec: {str(path)!r} is not valid JSON: {exc}") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"--spec: {str(path)!r} is not a text file") from None
+    data = model_layer.read_json(path, "--spec")
     return parse_spec(data, where=f"spec {path.name!r}", folder=path.parent)
 
 
