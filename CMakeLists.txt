@@ -20,7 +20,7 @@ list(GET MUJOCO_LIBRARY 0 MUJOCO_LIBRARY)
 set(MUJOCO_INCLUDE_DIR "${MUJOCO_PY_DIR}/include")
 message(STATUS "mujoco: ${MUJOCO_INCLUDE_DIR} ${MUJOCO_LIBRARY}")
 
-foreach(part integrators/native plugin/native)
+foreach(part integrators/native plugin/native invariants/native)
   if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt")
     add_subdirectory(${part})
   endif()

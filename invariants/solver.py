@@ -32,7 +32,8 @@ import flint
 import numpy as np
 import scipy.sparse as sp
 
-from invariants import poly
+from invariants import poly, sparse
+from invariants.poly import crt  # noqa: F401 (the two-point search imports it from here)
 from invariants.tensor import Tensor
 
 #: tensor type -> (p, q, skew)
@@ -48,6 +49,10 @@ TENSOR_TYPES = {
 _INT64_SAFE = 2**62
 #: below 2^20: flint's nmod_mat is fastest here; used to prove a block has no kernel
 _SMALL_PRIME = 1048573
+#: for the native sparse elimination (64-bit products): the first proves a full rank,
+#: several together lift a kernel
+_SPARSE_PRIMES = (2147483647, 2147483629, 2147483587, 2147483579, 2147483563, 2147483549,
+                  2147483543, 2147483497)
 _PRIMES = (4611686018427387847, 4611686018427387817, 4611686018427387787,
            4611686018427387733, 4611686018427387709, 4611686018427387701)
 
@@ -203,15 +208,11 @@ def solve(fields: Sequence[Sequence[poly.Poly]], tensor: str, degree: int,
         blocks.setdefault(label, []).append(c)
 
     basis_vectors: list[dict[int, flint.fmpq]] = []
-    equations, done = 0, 0
-    for cols in blocks.values():
-        block = A[:, cols]
-        equations += int((np.diff(block.tocsr().indptr) > 0).sum()) if block.nnz else 0
-        for vec in _block_kernel(block):
+    matrices = [A[:, cols] for cols in blocks.values()]
+    equations = sum(int((np.diff(B.tocsr().indptr) > 0).sum()) for B in matrices if B.nnz)
+    for cols, kernel in zip(blocks.values(), _kernels(matrices, progress)):
+        for vec in kernel:
             basis_vectors.append({cols[c]: x for c, x in enumerate(vec) if x})
-        done += len(cols)
-        if progress is not None:
-            progress(done, len(columns))
     basis_vectors.sort(key=lambda v: min(v))
     basis = [_assemble(tensor, n, R, columns, v) for v in basis_vectors]
     return Solution(tensor=tensor, degree=degree, n=n, unknowns=len(columns),
@@ -345,8 +346,20 @@ def _assemble(tensor, n, R, columns, vec: dict) -> Tensor:
 
 # exact kernels ------------------------------------------------------------------------
 
+def _kernels(blocks: list, progress) -> list:
+    """The kernel of each block, in order, telling ``progress`` the unknowns done."""
+    total, done, out = sum(B.shape[1] for B in blocks), 0, []
+    for B in blocks:
+        out.append(_block_kernel(B))
+        done += B.shape[1]
+        if progress is not None:
+            progress(done, total)
+    return out
+
+
 def _block_kernel(A) -> list[list[flint.fmpq]]:
-    """The exact kernel of one block (a sparse int64 matrix) in reduced echelon form.
+    """The exact kernel of one block (a sparse int64 matrix) in reduced echelon form:
+    by sparse elimination (:mod:`invariants.sparse`), or else densely:
 
     ``G = A^T A`` has the kernel of ``A`` over Q (``G v = 0`` gives ``|A v|^2 = 0``) and
     is square and much smaller. Its echelon form modulo a small prime (where flint is
@@ -356,6 +369,9 @@ def _block_kernel(A) -> list[list[flint.fmpq]]:
     A = A.tocsc()
     if A.nnz == 0:
         return _kernel([], ncols)
+    found = sparse.kernel(A, _SPARSE_PRIMES)
+    if found is not None:
+        return found
     norms = np.sqrt(np.asarray(A.multiply(A).sum(axis=0), dtype=float).ravel())
     if float(norms.max()) ** 2 >= _INT64_SAFE / 2:  # |G_ij| <= |A_i| |A_j|: int64 overflow
         return _kernel(A.toarray().astype(object).tolist(), ncols)
@@ -406,24 +422,6 @@ def _pivots(R, rank: int, ncols: int) -> tuple[int, ...]:
     return tuple(piv)
 
 
-def crt(old, m1: int, new, m2: int):
-    """Rows of entries ``x`` with ``x = old mod m1`` and ``x = new mod m2``."""
-    inv = pow(m1, -1, m2)
-    return [[a + m1 * (((b - a) * inv) % m2) for a, b in zip(ra, rb)] for ra, rb in zip(old, new)]
-
-
-def _rational(a: int, m: int) -> flint.fmpq | None:
-    """Rational reconstruction: ``r/s = a mod m`` with ``|r|, |s| <= sqrt(m/2)``."""
-    bound = math.isqrt(m // 2)
-    r0, r1, s0, s1 = m, a % m, 0, 1
-    while r1 > bound:
-        qt = r0 // r1
-        r0, r1, s0, s1 = r1, r0 - qt * r1, s1, s0 - qt * s1
-    if s1 == 0 or abs(s1) > bound or math.gcd(r1, abs(s1)) != 1:
-        return None
-    return flint.fmpq(r1, s1) if s1 > 0 else flint.fmpq(-r1, -s1)
-
-
 def _lift(residues, modulus, pivots, free, ncols) -> list[list[flint.fmpq]] | None:
     """The kernel vectors from the (reconstructed) free columns of the reduced echelon form."""
     vectors = []
@@ -432,7 +430,7 @@ def _lift(residues, modulus, pivots, free, ncols) -> list[list[flint.fmpq]] | No
         v[f] = flint.fmpq(1)
         for i, pc in enumerate(pivots):
             if residues[i][k]:
-                q = _rational(residues[i][k], modulus)
+                q = poly.rational_reconstruction(residues[i][k], modulus)
                 if q is None:
                     return None
                 v[pc] = -q

@@ -274,3 +274,34 @@ def test_cli_field_mode_bad_arguments(run_cli, capsys, args, flag):
     assert run_cli(*argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and flag in err[0], err
+
+
+# -- the two exact kernels --------------------------------------------------------------
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 12), st.integers(1, 10), st.integers(0, 2**32), st.integers(0, 3))
+def test_sparse_elimination_gives_the_dense_echelon_kernel(m, n, seed, rank_drop):
+    """The native sparse elimination (Markowitz pivots, CRT over primes) against the
+    dense reduced echelon form, on random sparse integer matrices of lowered rank."""
+    import numpy as np
+    import scipy.sparse as sp
+
+    from invariants import sparse
+
+    rng = np.random.default_rng(seed)
+    M = rng.integers(-4, 5, (m, n)) * (rng.random((m, n)) < 0.4)
+    if rank_drop and m > 1:
+        M[-1] = M[0] * 3 - M[:-1].sum(axis=0) * (rank_drop - 1)  # a dependent row
+    got = sparse.kernel(sp.csr_matrix(M.astype(np.int64)), solver._SPARSE_PRIMES)
+    assert got == solver._kernel(M.tolist(), n)
+
+
+def test_the_dense_fallback_gives_the_same_basis(monkeypatch):
+    from invariants import sparse
+
+    F = pf.load_field("clebsch")
+    fast = solver.solve([F.flows["X"], F.flows["Y"]], "bivector", 3)
+    monkeypatch.setattr(sparse, "_native", None)
+    dense = solver.solve([F.flows["X"], F.flows["Y"]], "bivector", 3)
+    assert fast.dimension == dense.dimension == 10
+    assert all(a == b for a, b in zip(fast.basis, dense.basis))
