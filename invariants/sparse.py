@@ -26,10 +26,10 @@ except ImportError:  # pragma: no cover - the source tree without a build
     _native = None
 from invariants.poly import crt, rational_reconstruction
 
-#: rows longer than this are dropped from the first elimination (fewer rows can only lower
-#: the rank mod p: a full rank still proves the kernel zero, and a kernel that does not
-#: verify is computed again with every row)
-MAX_ROW = 96
+#: the first elimination drops the rows that grow longer than these, in turn (fewer
+#: rows can only lower the rank mod p: a full rank still proves the kernel zero, and a
+#: kernel mod p that misses a row is computed again with longer rows kept; 0: all rows)
+MAX_ROWS = (96, 384, 0)
 
 
 def kernel(A, primes) -> list[list[flint.fmpq]] | None:
@@ -42,24 +42,20 @@ def kernel(A, primes) -> list[list[flint.fmpq]] | None:
         return None
     A = A.tocsr()
     csr = (A.indptr.astype(np.int64), A.indices.astype(np.int64), A.data.astype(np.int64))
-    for max_row in (MAX_ROW, 0):
-        found = _kernel(A, csr, primes, max_row)
-        if found is not None:
-            return found
-    return None
-
-
-def _kernel(A, csr, primes, max_row: int):
     n = A.shape[1]
-    order, residues, modulus = None, None, 1
-    for prime in primes:
-        pivots, free, vectors = _native.kernel_mod_p(*csr, n, prime, order,
-                                                     max_row if order is None else 0)
-        if pivots is None:
-            continue  # a pivot vanishes modulo this prime
-        order = pivots
+    for max_row in MAX_ROWS:
+        pivots, free, vectors, complete = _native.kernel_mod_p(*csr, n, primes[0], None,
+                                                               max_row)
         if len(free) == 0:
             return []
+        if complete:  # with every row (max_row 0) it always is
+            break
+    order, residues, modulus = pivots, None, 1
+    for k, prime in enumerate(primes):
+        if k:
+            pivots, free, vectors, complete = _native.kernel_mod_p(*csr, n, prime, order)
+            if not complete:
+                continue  # a pivot vanishes, or a row is missed, modulo this prime
         vectors = vectors.tolist()
         residues = vectors if residues is None else crt(residues, modulus, vectors, prime)
         modulus *= prime

@@ -207,7 +207,7 @@ py::tuple kernel_mod_p(py::array_t<std::int64_t, py::array::c_style> indptr,
   py::array_t<std::int64_t> order({static_cast<py::ssize_t>(E.order.size()), py::ssize_t(2)});
   auto o = order.mutable_unchecked<2>();
   for (std::size_t s = 0; s < E.order.size(); ++s) o(s, 0) = E.order[s].first, o(s, 1) = E.order[s].second;
-  if (!ok) return py::make_tuple(py::none(), py::none(), py::none());
+  if (!ok) return py::make_tuple(py::none(), py::none(), py::none(), false);
   std::vector<std::int64_t> free;
   for (std::int64_t c = 0; c < n; ++c)
     if (!E.done[c]) free.push_back(c);
@@ -230,10 +230,22 @@ py::tuple kernel_mod_p(py::array_t<std::int64_t, py::array::c_style> indptr,
       for (std::int64_t j = 0; j < n; ++j) K(f, j) = x[j];
     }
   }
+  // do the vectors satisfy every row mod p (rows dropped or a replay can miss some)?
+  bool complete = true;
+  {
+    py::gil_scoped_release release;
+    for (std::size_t f = 0; f < free.size() && complete; ++f)
+      for (std::int64_t i = 0; i < m && complete; ++i) {
+        u64 acc = 0;
+        for (std::int64_t t = ip(i); t < ip(i + 1); ++t)
+          acc = (acc + mulmod(residue(dv(t), p), K(f, ix(t)), p)) % p;
+        complete = acc == 0;
+      }
+  }
   py::array_t<std::int64_t> free_arr(static_cast<py::ssize_t>(free.size()));
   auto fa = free_arr.mutable_unchecked<1>();
   for (std::size_t f = 0; f < free.size(); ++f) fa(f) = free[f];
-  return py::make_tuple(order, free_arr, kernel);
+  return py::make_tuple(order, free_arr, kernel, complete);
 }
 
 }  // namespace
@@ -245,5 +257,6 @@ PYBIND11_MODULE(_native, m) {
         "Markowitz elimination of a CSR int64 matrix with n columns modulo the prime p "
         "(or the pivots `replay` in order), dropping the rows that grow beyond max_row "
         "entries (0: none): (pivots (r, c), free columns, the kernel mod p with the "
-        "identity on the free columns); (None, None, None) if a replayed pivot vanishes.");
+        "identity on the free columns, whether it satisfies every row mod p); "
+        "(None, None, None, False) if a replayed pivot vanishes.");
 }
