@@ -29,14 +29,14 @@ _LIMIT_RUN = """
 import json, resource, sys, time
 from invariants import solver
 from models import polynomial_field
-start = time.perf_counter()
+start, cpu = time.perf_counter(), time.process_time()
 F = polynomial_field.load_field("clebsch")
 tensor, degree, flows = json.loads(sys.argv[1])
 sol = solver.solve([F.flows[f] for f in flows], tensor, degree, F.weights)
 print(json.dumps({"unknowns": sol.unknowns, "equations": sol.equations,
                   "dimension": sol.dimension, "blocks": sol.blocks,
                   "seconds": round(time.perf_counter() - start, 3),
-                  "cpu_s": round(time.process_time(), 3),
+                  "cpu_s": round(time.process_time() - cpu, 3),
                   "peak_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)}))
 """
 
