@@ -1,19 +1,21 @@
-"""Tensor invariants by undetermined coefficients: ``L_F T = 0`` for given flows.
+"""Tensor invariants by undetermined coefficients: ``L_F T = 0`` for given fields.
 
-The unknown tensor ``T`` has homogeneous polynomial entries of a given degree; each
-unknown is one coefficient ``(component, monomial)``. The Lie derivative is linear
-in ``T``, so applying it to every basis tensor gives the columns of an exact integer
-matrix (the flows are first scaled to integer coefficients, which leaves the
-kernel unchanged).
+The unknown tensor ``T`` has (weighted-)homogeneous polynomial entries of a given
+degree; each unknown is one coefficient ``(component, monomial)``. The Lie derivative
+is linear in ``T``: its matrix on the unknowns is assembled at once, sparse and exact
+over Z, vectorised over the monomials of each component (the fields are first scaled
+to integer coefficients, which leaves the kernel unchanged).
 
-The flows are equivariant under the sign changes ``x -> D x`` (``D`` diagonal
+The fields are equivariant under the sign changes ``x -> D x`` (``D`` diagonal
 ``+-1``) found from their monomials; the Lie derivative then maps each character
-of that group into itself, so the matrix splits into independent blocks. Each
-block's kernel is computed modulo a 62-bit prime, lifted to Q by rational
-reconstruction and verified exactly over Z. Since the rank modulo a prime never
-exceeds the rank over Q, a verified lift of the full modular kernel *is* the
-rational kernel: the dimension is exact, not a guess. A prime that fails (it
-divides a minor, or the lift does not verify) is replaced by the next one, and
+of that group into itself, so the matrix splits into independent blocks. Each block
+``A`` is solved through ``G = A^T A``, which has the same kernel over Q and is square:
+its kernel is computed modulo primes (a small one first, where flint is fastest, then
+62-bit ones), lifted to Q by rational reconstruction and verified exactly over Z.
+Since the rank modulo a prime never exceeds the rank over Q, a full modular rank
+proves there is no kernel, and a verified lift of the full modular kernel *is* the
+rational kernel: the dimension is exact, not a guess. A prime that fails (it divides
+a minor, or the lift does not verify) is replaced by the next one, and
 ``fmpz_mat.nullspace`` is the last resort.
 """
 
@@ -27,9 +29,12 @@ from dataclasses import dataclass, field
 from functools import reduce
 
 import flint
+import numpy as np
+import scipy.sparse as sp
 
-from invariants import poly
-from invariants.tensor import Tensor, lie_derivative
+from invariants import poly, sparse
+from invariants.poly import crt  # noqa: F401 (the two-point search imports it from here)
+from invariants.tensor import Tensor
 
 #: tensor type -> (p, q, skew)
 TENSOR_TYPES = {
@@ -40,6 +45,16 @@ TENSOR_TYPES = {
     "tensor20": (2, 0, False),
 }
 
+#: a bound on |entries| for exact int64 sums
+_INT64_SAFE = 2**62
+#: below 2^20: flint's nmod_mat is fastest here; used to prove a block has no kernel
+_SMALL_PRIME = 1048573
+#: for the native sparse elimination (64-bit products): the first proves a full rank,
+#: several together lift a kernel
+_SPARSE_PRIMES = (2147483647, 2147483629, 2147483587, 2147483579, 2147483563, 2147483549,
+                  2147483543, 2147483497, 2147483489, 2147483477, 2147483423, 2147483399,
+                  2147483353, 2147483323, 2147483269, 2147483249, 2147483237, 2147483179,
+                  2147483171, 2147483137, 2147483123, 2147483077, 2147483069, 2147483059)
 _PRIMES = (4611686018427387847, 4611686018427387817, 4611686018427387787,
            4611686018427387733, 4611686018427387709, 4611686018427387701)
 
@@ -62,6 +77,7 @@ class Solution:
     basis: list[Tensor]
     blocks: int
     columns: list = field(repr=False, default_factory=list)
+    weights: tuple = ()
 
     def coordinates(self, T: Tensor) -> list | None:
         """``T`` as a coefficient vector over the unknowns (None if ``T`` is not in the
@@ -83,30 +99,32 @@ def _type(tensor: str):
     return TENSOR_TYPES[tensor]
 
 
-def _basis_tensor(tensor: str, n: int, R, slot, exps) -> Tensor:
-    p, q, skew = _type(tensor)
-    m = poly.monomial(R, exps)
-    comps = {slot: m}
-    if skew:
-        comps[(slot[1], slot[0])] = -m
-    return Tensor(p, q, n, R, comps)
-
-
 def _check_flows(flows) -> None:
     """A non-empty list of fields, each a list of polynomials on one ring, of one size."""
     if isinstance(flows, (str, bytes)) or not isinstance(flows, Sequence) or not flows:
-        raise ValueError("flows: expected a non-empty list of fields (lists of fmpq_mpoly)")
+        raise ValueError("fields: expected a non-empty list of fields (lists of fmpq_mpoly)")
     ring = None
     for i, F in enumerate(flows):
         if isinstance(F, (str, bytes)) or not isinstance(F, Sequence) or not F or not all(
                 isinstance(f, flint.fmpq_mpoly) for f in F):
-            raise ValueError(f"flows[{i}]: expected a list of fmpq_mpoly, got {F!r}"[:200])
+            raise ValueError(f"fields[{i}]: expected a list of fmpq_mpoly, got {F!r}"[:200])
         if len(F) != len(flows[0]):
-            raise ValueError(f"flows[{i}]: {len(F)} components, but flows[0] has "
+            raise ValueError(f"fields[{i}]: {len(F)} components, but fields[0] has "
                              f"{len(flows[0])}")
         ring = F[0].context() if ring is None else ring
         if any(f.context() != ring for f in F):
-            raise ValueError(f"flows[{i}]: polynomials on different rings")
+            raise ValueError(f"fields[{i}]: polynomials on different rings")
+
+
+def _check_weights(weights, n: int) -> tuple[int, ...]:
+    if weights is None:
+        return (1,) * n
+    if isinstance(weights, (str, bytes)) or not isinstance(weights, Sequence) \
+            or len(weights) != n or not all(
+                isinstance(w, numbers.Integral) and not isinstance(w, bool) and w > 0
+                for w in weights):
+        raise ValueError(f"weights: expected {n} positive integers, got {weights!r}"[:200])
+    return tuple(int(w) for w in weights)
 
 
 def _integer_field(F: Sequence[poly.Poly]) -> list[poly.Poly]:
@@ -116,75 +134,201 @@ def _integer_field(F: Sequence[poly.Poly]) -> list[poly.Poly]:
     return [f * c for f in F]
 
 
+def _sign_generators(flows, n: int) -> list[tuple[int, ...]]:
+    """A basis over GF(2) of the sign changes ``s`` (``D_k = (-1)^s_k``) keeping every
+    flow: ``sum_k m_k s_k = s_i mod 2`` for each term ``x^m`` of ``F^i``."""
+    rows = {tuple((e + (k == i)) % 2 for k, e in enumerate(m[:n]))
+            for F in flows for i, f in enumerate(F) for m in f.monoms()}
+    if not rows:
+        return [tuple(int(k == j) for k in range(n)) for j in range(n)]
+    X, nullity = flint.nmod_mat([list(r) for r in rows], 2).nullspace()
+    return [tuple(int(X[k, j]) for k in range(n)) for j in range(nullity)]
+
+
 def sign_symmetries(flows: Sequence[Sequence[poly.Poly]], n: int) -> list[tuple[int, ...]]:
     """All ``D`` in ``{+1, -1}^n`` with ``F(D x) = D F(x)`` for every flow."""
+    gens = _sign_generators(flows, n)
     out = []
-    for D in itertools.product((1, -1), repeat=n):
-        if all(math.prod(D[k] ** e for k, e in enumerate(m[:n])) == D[i]
-               for F in flows for i, f in enumerate(F) for m in f.monoms()):
-            out.append(D)
+    for pick in itertools.product((0, 1), repeat=len(gens)):
+        s = [sum(c * g[k] for c, g in zip(pick, gens)) % 2 for k in range(n)]
+        out.append(tuple(-1 if b else 1 for b in s))
     return out
 
 
-def _character(group, key, exps) -> tuple[int, ...]:
-    return tuple(math.prod(D[i] for i in key) * math.prod(D[k] ** e for k, e in enumerate(exps))
-                 for D in group)
+def slot_degree(tensor: str, slot, degree: int, weights) -> int:
+    """The weighted degree of the entry ``slot`` of a tensor of weighted degree ``degree``:
+    ``degree + sum (w_i - 1)`` over the upper indices ``- sum (w_j - 1)`` over the lower
+    ones, so that ``L_F`` (of weight 1) maps the space into the one of ``degree + 1``
+    (with all weights 1 every entry has degree ``degree``)."""
+    p = TENSOR_TYPES[tensor][0]
+    return degree + sum((weights[k] - 1) * (1 if r < p else -1) for r, k in enumerate(slot))
 
 
-def solve(flows: Sequence[Sequence[poly.Poly]], tensor: str, degree: int,
-          n: int | None = None) -> Solution:
-    """Solve ``L_F T = 0`` for every flow ``F`` over tensors of type ``tensor`` whose
-    entries are homogeneous polynomials of degree ``degree`` (flows: lists of
-    ``fmpq_mpoly`` in ``n`` variables, over a ring with exactly ``n`` generators)."""
+def unknowns(tensor: str, n: int, degree: int, weights=None) -> list:
+    """The undetermined coefficients ``(slot, exponents)`` of the tensor space."""
+    weights = _check_weights(weights, n)
+    return [(s, m) for s in slots(tensor, n)
+            for m in poly.monomials(n, slot_degree(tensor, s, degree, weights), weights)]
+
+
+def unknown_count(tensor: str, n: int, degree: int, weights=None) -> int:
+    """``len(unknowns(...))``, counted without listing them."""
+    weights = _check_weights(weights, n)
+    return sum(poly.monomial_count(n, slot_degree(tensor, s, degree, weights), weights)
+               for s in slots(tensor, n))
+
+
+def solve(fields: Sequence[Sequence[poly.Poly]], tensor: str, degree: int,
+          weights: Sequence[int] | None = None, *, n: int | None = None,
+          progress=None) -> Solution:
+    """Solve ``L_F T = 0`` for every field ``F`` over tensors of type ``tensor`` whose
+    entries are (weighted-)homogeneous polynomials of weighted degree ``degree``
+    (see :func:`slot_degree`); fields: lists of ``fmpq_mpoly`` in ``n`` variables, over a
+    ring with exactly ``n`` generators. ``weights`` (positive integers, default 1) are
+    those making the fields weighted-homogeneous, ``x_i'`` of weight ``w_i + 1``; any
+    polynomial field is accepted, and the solution is exact either way.
+    ``progress(done, total)`` is told the unknowns solved so far."""
     _type(tensor)
-    _check_flows(flows)
+    _check_flows(fields)
     if isinstance(degree, bool) or not isinstance(degree, numbers.Integral) or degree < 0:
         raise ValueError(f"degree: must be a non-negative integer, got {degree!r}")
     degree = int(degree)
-    n = len(flows[0]) if n is None else n
-    R = flows[0][0].context()
+    n = len(fields[0]) if n is None else n
+    R = fields[0][0].context()
     if R.nvars() != n:
-        raise ValueError(f"flows: ring has {R.nvars()} generators, expected {n} (fix parameters)")
-    flows = [_integer_field(F) for F in flows]
-    jacobians = [[[f.derivative(k) for k in range(n)] for f in F] for F in flows]
-    group = sign_symmetries(flows, n)
-    skew = TENSOR_TYPES[tensor][2]
+        raise ValueError(f"fields: ring has {R.nvars()} generators, expected {n} "
+                         f"(fix parameters)")
+    weights = _check_weights(weights, n)
+    flows = [_integer_field(F) for F in fields]
+    generators = _sign_generators(flows, n)
 
-    columns = [(s, m) for s in slots(tensor, n) for m in poly.monomials(n, degree)]
-    # block label -> (column indices, {row key: row index}, {(row, col): value})
+    columns = unknowns(tensor, n, degree, weights)
+    A = _equations(flows, tensor, n, columns)
+    labels = _characters(generators, columns, n)
     blocks: dict = {}
-    for c, (slot, exps) in enumerate(columns):
-        label = _character(group, slot, exps)
-        cols, rows, entries = blocks.setdefault(label, ([], {}, {}))
-        local = len(cols)
-        cols.append(c)
-        B = _basis_tensor(tensor, n, R, slot, exps)
-        for f_idx, (F, J) in enumerate(zip(flows, jacobians)):
-            for key, v in lie_derivative(F, B, jacobian=J).comps.items():
-                if skew and key[0] > key[1]:
-                    continue  # the image is skew too: keep the upper triangle
-                for m, coeff in zip(v.monoms(), v.coeffs()):
-                    r = rows.setdefault((f_idx, key, m), len(rows))
-                    entries[(r, local)] = entries.get((r, local), 0) + int(coeff)
+    for c, label in enumerate(labels):
+        blocks.setdefault(label, []).append(c)
 
     basis_vectors: list[dict[int, flint.fmpq]] = []
-    equations = 0
-    for cols, _rows, entries in blocks.values():
-        nz_rows = sorted({r for (r, _), v in entries.items() if v})
-        equations += len(nz_rows)
-        index = {r: i for i, r in enumerate(nz_rows)}
-        A = [[0] * len(cols) for _ in nz_rows]
-        for (r, c), v in entries.items():
-            if v:
-                A[index[r]][c] = v
-        for vec in _kernel(A, len(cols)):
+    matrices = [A[:, cols] for cols in blocks.values()]
+    equations = sum(int((np.diff(B.tocsr().indptr) > 0).sum()) for B in matrices if B.nnz)
+    for cols, kernel in zip(blocks.values(), _kernels(matrices, progress)):
+        for vec in kernel:
             basis_vectors.append({cols[c]: x for c, x in enumerate(vec) if x})
     basis_vectors.sort(key=lambda v: min(v))
-    p, q, _ = TENSOR_TYPES[tensor]
     basis = [_assemble(tensor, n, R, columns, v) for v in basis_vectors]
     return Solution(tensor=tensor, degree=degree, n=n, unknowns=len(columns),
                     equations=equations, dimension=len(basis), basis=basis,
-                    blocks=len(blocks), columns=columns)
+                    blocks=len(blocks), columns=columns, weights=weights)
+
+
+def _characters(generators, columns, n) -> list[tuple[int, ...]]:
+    """The sign character of each column (slot indices and monomial), by its values on
+    the generators of the sign group (``1`` for ``-1``)."""
+    if not columns:
+        return []
+    parity = np.zeros((len(columns), n), dtype=np.int64)
+    for c, (slot, exps) in enumerate(columns):
+        parity[c] = exps
+        for k in slot:
+            parity[c, k] += 1
+    G = np.array(generators, dtype=np.int64).reshape(len(generators), n).T
+    return [tuple(row) for row in ((parity % 2) @ G % 2).tolist()]
+
+
+# the equations ------------------------------------------------------------------------
+
+def _terms(f: poly.Poly, n: int):
+    """Exponents ``(terms, n)`` and integer coefficients of ``f``."""
+    monoms = f.monoms()
+    E = np.array([m[:n] for m in monoms], dtype=np.int64).reshape(len(monoms), n)
+    return E, [int(c) for c in f.coeffs()]
+
+
+def _equations(flows, tensor: str, n: int, columns):
+    """The matrix of ``T -> (L_F T for F in flows)`` on the unknowns ``columns``, as an
+    exact sparse integer matrix (rows: flow, entry of the image, monomial; only the
+    upper triangle of a skew image). Vectorised over the monomials of each slot."""
+    p, q, skew = TENSOR_TYPES[tensor]
+    by_slot: dict = {}
+    for c, (slot, exps) in enumerate(columns):
+        by_slot.setdefault(slot, ([], []))
+        by_slot[slot][0].append(c)
+        by_slot[slot][1].append(exps)
+    parts = []  # (flow, out slot, exponents, column, value) arrays
+
+    def emit(f_idx, out_slot, exps, cols, values, sign):
+        if skew:
+            if out_slot[0] == out_slot[1]:
+                return  # cancels: the image is skew
+            if out_slot[0] > out_slot[1]:
+                out_slot, sign = (out_slot[1], out_slot[0]), -sign
+        parts.append((f_idx, out_slot, exps, cols, values * sign))
+
+    biggest = max((abs(int(c)) for F in flows for f in F for c in f.coeffs()), default=0)
+    top = max((max(e) for _, e in columns), default=0) + 1
+    if biggest * top * 2 * n * (p + q + 1) >= _INT64_SAFE:
+        raise ValueError(f"fields: coefficients too large for exact int64 equations "
+                         f"({biggest.bit_length()} bits after clearing denominators)")
+    for f_idx, F in enumerate(flows):
+        field_terms = [_terms(f, n) for f in F]
+        jac_terms = [[_terms(f.derivative(k), n) for k in range(n)] for f in F]
+        for slot, (cols, exps) in by_slot.items():
+            cols = np.array(cols, dtype=np.int64)
+            E = np.array(exps, dtype=np.int64).reshape(len(exps), n)
+            # the basis tensor x^m e_slot (minus its transpose for a bivector)
+            for key, sign in ([(slot, 1), ((slot[1], slot[0]), -1)] if skew else [(slot, 1)]):
+                for k in range(n):  # transport: F^k d_k x^m
+                    has = E[:, k] > 0
+                    if not has.any():
+                        continue
+                    for a, coeff in zip(*field_terms[k]):
+                        shifted = E[has] + a
+                        shifted[:, k] -= 1
+                        emit(f_idx, key, shifted, cols[has], E[has, k] * coeff, sign)
+                for r, idx in enumerate(key):
+                    for i in range(n):
+                        # upper index: -(d_idx F^i) at slot idx -> i; lower: +(d_i F^idx)
+                        Ta, Tc = jac_terms[i][idx] if r < p else jac_terms[idx][i]
+                        out = key[:r] + (i,) + key[r + 1:]
+                        for b, coeff in zip(Ta, Tc):
+                            emit(f_idx, out, E + b, cols,
+                                 np.full(len(cols), -coeff if r < p else coeff), sign)
+    return _assemble_rows(parts, len(columns))
+
+
+def _row_numbers(keys: np.ndarray) -> np.ndarray:
+    """Distinct rows of the integer matrix ``keys`` numbered in sorted order (one int64
+    code per row when the ranges allow, else numpy's row-wise unique)."""
+    span = keys.max(axis=0) + 1
+    if float(np.prod(span.astype(float))) < 2.0**62:
+        code = np.zeros(len(keys), dtype=np.int64)
+        for j, s in enumerate(span):
+            code = code * int(s) + keys[:, j]
+        _, rows = np.unique(code, return_inverse=True)
+    else:
+        _, rows = np.unique(keys, axis=0, return_inverse=True)
+    return rows.reshape(-1)
+
+
+def _assemble_rows(parts, ncols: int):
+    """Number the distinct (flow, slot, monomial) rows and sum the entries."""
+    if not parts:
+        return sp.csc_matrix((0, ncols), dtype=np.int64)
+    out_slots = {}
+    for _, out_slot, *_ in parts:
+        out_slots.setdefault(out_slot, len(out_slots))
+    keys = np.concatenate([
+        np.column_stack([np.full(len(e), f), np.full(len(e), out_slots[s]), e])
+        for f, s, e, _, _ in parts])
+    cols = np.concatenate([c for *_, c, _ in parts])
+    values = np.concatenate([v for *_, v in parts]).astype(np.int64)
+    rows = _row_numbers(keys)
+    A = sp.coo_matrix((values, (rows, cols)),
+                      shape=(int(rows.max()) + 1, ncols)).tocsc()
+    A.sum_duplicates()
+    A.eliminate_zeros()
+    return A
 
 
 def _assemble(tensor, n, R, columns, vec: dict) -> Tensor:
@@ -204,15 +348,56 @@ def _assemble(tensor, n, R, columns, vec: dict) -> Tensor:
 
 # exact kernels ------------------------------------------------------------------------
 
-def _kernel(A: list[list[int]], ncols: int) -> list[list[flint.fmpq]]:
+def _kernels(blocks: list, progress) -> list:
+    """The kernel of each block, in order, telling ``progress`` the unknowns done."""
+    total, done, out = sum(B.shape[1] for B in blocks), 0, []
+    for B in blocks:
+        out.append(_block_kernel(B))
+        done += B.shape[1]
+        if progress is not None:
+            progress(done, total)
+    return out
+
+
+def _block_kernel(A) -> list[list[flint.fmpq]]:
+    """The exact kernel of one block (a sparse int64 matrix) in reduced echelon form:
+    by sparse elimination (:mod:`invariants.sparse`), or else densely:
+
+    ``G = A^T A`` has the kernel of ``A`` over Q (``G v = 0`` gives ``|A v|^2 = 0``) and
+    is square and much smaller. Its echelon form modulo a small prime (where flint is
+    fastest) comes first: a full rank proves the block has no invariant; otherwise its
+    residues join those of the 62-bit primes in :func:`_kernel`."""
+    ncols = A.shape[1]
+    A = A.tocsc()
+    if A.nnz == 0:
+        return _kernel([], ncols)
+    found = sparse.kernel(A, _SPARSE_PRIMES)
+    if found is not None:
+        return found
+    norms = np.sqrt(np.asarray(A.multiply(A).sum(axis=0), dtype=float).ravel())
+    if float(norms.max()) ** 2 >= _INT64_SAFE / 2:  # |G_ij| <= |A_i| |A_j|: int64 overflow
+        return _kernel(A.toarray().astype(object).tolist(), ncols)
+    G = (A.T @ A).tocoo()
+    Z = flint.fmpz_mat(ncols, ncols)
+    for i, j, v in zip(G.row.tolist(), G.col.tolist(), G.data.tolist()):
+        Z[i, j] = v
+    return _kernel(Z, ncols, (_SMALL_PRIME, *_PRIMES))
+
+
+def _kernel(A, ncols: int, primes=_PRIMES) -> list[list[flint.fmpq]]:
     """A basis of ``{v in Q^ncols : A v = 0}`` in reduced echelon form (free columns
-    carry the identity)."""
-    if not A:
+    carry the identity); ``A`` is rows of integers or an ``fmpz_mat``."""
+    if isinstance(A, flint.fmpz_mat):
+        Z = A
+    elif not A:
         return [[flint.fmpq(int(i == j)) for i in range(ncols)] for j in range(ncols)]
-    Z = flint.fmpz_mat(A)
+    else:
+        Z = flint.fmpz_mat(A)
     residues, modulus, pivots = None, 1, None
-    for prime in _PRIMES:
+    for prime in primes:
         R, rank = flint.nmod_mat(Z, prime).rref()
+        if rank == ncols:
+            return []  # the rank over Q is at least the rank mod p
         piv = _pivots(R, rank, ncols)
         if pivots is None or len(piv) > len(pivots):  # a larger rank: the earlier prime was bad
             pivots, modulus = piv, 1
@@ -239,24 +424,6 @@ def _pivots(R, rank: int, ncols: int) -> tuple[int, ...]:
     return tuple(piv)
 
 
-def crt(old, m1: int, new, m2: int):
-    """Rows of entries ``x`` with ``x = old mod m1`` and ``x = new mod m2``."""
-    inv = pow(m1, -1, m2)
-    return [[a + m1 * (((b - a) * inv) % m2) for a, b in zip(ra, rb)] for ra, rb in zip(old, new)]
-
-
-def _rational(a: int, m: int) -> flint.fmpq | None:
-    """Rational reconstruction: ``r/s = a mod m`` with ``|r|, |s| <= sqrt(m/2)``."""
-    bound = math.isqrt(m // 2)
-    r0, r1, s0, s1 = m, a % m, 0, 1
-    while r1 > bound:
-        qt = r0 // r1
-        r0, r1, s0, s1 = r1, r0 - qt * r1, s1, s0 - qt * s1
-    if s1 == 0 or abs(s1) > bound or math.gcd(r1, abs(s1)) != 1:
-        return None
-    return flint.fmpq(r1, s1) if s1 > 0 else flint.fmpq(-r1, -s1)
-
-
 def _lift(residues, modulus, pivots, free, ncols) -> list[list[flint.fmpq]] | None:
     """The kernel vectors from the (reconstructed) free columns of the reduced echelon form."""
     vectors = []
@@ -265,7 +432,7 @@ def _lift(residues, modulus, pivots, free, ncols) -> list[list[flint.fmpq]] | No
         v[f] = flint.fmpq(1)
         for i, pc in enumerate(pivots):
             if residues[i][k]:
-                q = _rational(residues[i][k], modulus)
+                q = poly.rational_reconstruction(residues[i][k], modulus)
                 if q is None:
                     return None
                 v[pc] = -q
@@ -349,18 +516,27 @@ def repair(sol: Solution, T: Tensor, max_wrong: int = 3):
     if (T.p, T.q, T.n) != (p, q, sol.n) or (skew and not T.is_skew()) or not sol.basis:
         return None
     all_slots = slots(sol.tensor, sol.n)
+    weights = sol.weights or (1,) * sol.n
+
+    def right_degree(key, v) -> bool:
+        d = slot_degree(sol.tensor, key, sol.degree, weights)
+        return all(poly.weighted_degree(m[:sol.n], weights) == d for m in v.monoms())
+
     # a component with terms of another degree is wrong whatever else holds
-    forced = {s for s, key in enumerate(all_slots)
-              if any(sum(m[:sol.n]) != sol.degree for m in T[key].monoms())}
-    T = Tensor(p, q, sol.n, T.ring, {k: v for k, v in T.comps.items()
-                                    if all(sum(m[:sol.n]) == sol.degree for m in v.monoms())})
+    forced = {s for s, key in enumerate(all_slots) if not right_degree(key, T[key])}
+    T = Tensor(p, q, sol.n, T.ring, {k: v for k, v in T.comps.items() if right_degree(k, v)})
     target = sol.coordinates(T)
     basis = [sol.coordinates(B) for B in sol.basis]
-    nm = sol.unknowns // len(all_slots)
+    slot_columns = {key: [] for key in all_slots}
+    for c, (key, _) in enumerate(sol.columns):
+        slot_columns[key].append(c)
     # each component's equations [basis coefficients | target], reduced to its row space
     reduced = []
-    for s in range(len(all_slots)):
-        rows = [[b[c] for b in basis] + [target[c]] for c in range(s * nm, (s + 1) * nm)]
+    for key in all_slots:
+        rows = [[b[c] for b in basis] + [target[c]] for c in slot_columns[key]]
+        if not rows:
+            reduced.append([])
+            continue
         E, r = flint.fmpq_mat(rows).rref()
         reduced.append([[E[i, j] for j in range(sol.dimension + 1)] for i in range(r)])
     for size in range(len(forced), max_wrong + 1):

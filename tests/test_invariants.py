@@ -226,7 +226,7 @@ def test_solver_rejects_bad_input():
     with pytest.raises(ValueError, match="degree"):
         solver.solve([ROTATION], "scalar", -1)
     from models import clebsch
-    with pytest.raises(ValueError, match="flows"):
+    with pytest.raises(ValueError, match="fields"):
         solver.solve([clebsch.SYMBOLIC.X], "scalar", 2)  # a still symbolic
 
 
@@ -254,9 +254,12 @@ def test_cli_writes_the_contract_json(run_cli, tmp_path, capsys):
                    "--flows", "X", "--a", "1,2,4", "--json", str(out)) == 0
     data = json.loads(out.read_text())
     assert list(data) == ["system", "tensor", "degree", "flows", "a", "unknowns",
-                          "equations", "dimension", "seconds"]
+                          "equations", "dimension", "seconds", "basis"]
     assert data["dimension"] == 2 and data["unknowns"] == 6 and data["a"] == ["1", "2", "4"]
     assert data["flows"] == ["X"] and data["system"] == "euler"
+    # span{x1^2 + 2 x2^2 + 4 x3^2, |x|^2} in reduced echelon form on the free monomials
+    # x2^2, x3^2 (the last ones), with integer coefficients and content 1
+    assert data["basis"] == ["3*x1^2 + 2*x2^2", "-x1^2 + 2*x3^2"]
     table = capsys.readouterr().out
     assert "unknowns" in table and "dimension" in table
 
@@ -284,10 +287,10 @@ def test_cli_bad_input_exits_2_without_output(run_cli, tmp_path, capsys, args, f
 
 
 @pytest.mark.parametrize("flows, match", [
-    ([[]], r"^flows\[0\]: expected a list of fmpq_mpoly"),
-    ("X", r"^flows: expected a non-empty list"),
-    ([], r"^flows: expected a non-empty list"),
-    ([["abc"]], r"^flows\[0\]: expected a list of fmpq_mpoly"),
+    ([[]], r"^fields\[0\]: expected a list of fmpq_mpoly"),
+    ("X", r"^fields: expected a non-empty list"),
+    ([], r"^fields: expected a non-empty list"),
+    ([["abc"]], r"^fields\[0\]: expected a list of fmpq_mpoly"),
 ])
 def test_solve_refuses_malformed_flows(flows, match):
     with pytest.raises(ValueError, match=match):
@@ -296,7 +299,7 @@ def test_solve_refuses_malformed_flows(flows, match):
 
 def test_solve_names_flows_of_different_sizes_and_takes_numpy_degrees():
     X = ClebschSystem().exact_X
-    with pytest.raises(ValueError, match=r"^flows\[1\]: 3 components, but flows\[0\] has 6"):
+    with pytest.raises(ValueError, match=r"^fields\[1\]: 3 components, but fields\[0\] has 6"):
         solver.solve([X, X[:3]], "scalar", 2)
     with pytest.raises(ValueError, match="^degree:"):
         solver.solve([X], "scalar", True)
