@@ -28,16 +28,18 @@ namespace {
 
 constexpr double kNearSingular = 1e-12;  // same threshold as integrators.reference
 constexpr double kRound = 2.220446049250313e-16;
+constexpr double kStructured = 1e-3;  // the structured Kirchhoff solve's condition limit
 
 struct Kirchhoff {
   double A[3], B[3], sign;
 };
 
-inline void field(const Kirchhoff& K, const double* x, double* f) {
-  const double* p = x;
-  const double* M = x + 3;
-  const double w0 = K.A[0] * M[0], w1 = K.A[1] * M[1], w2 = K.A[2] * M[2];
-  const double v0 = K.B[0] * p[0], v1 = K.B[1] * p[1], v2 = K.B[2] * p[2];
+template <class T>
+__attribute__((always_inline)) inline void field(const Kirchhoff& K, const T* x, T* f) {
+  const T* p = x;
+  const T* M = x + 3;
+  const T w0 = K.A[0] * M[0], w1 = K.A[1] * M[1], w2 = K.A[2] * M[2];
+  const T v0 = K.B[0] * p[0], v1 = K.B[1] * p[1], v2 = K.B[2] * p[2];
   const double s = K.sign;
   f[0] = s * (p[1] * w2 - p[2] * w1);
   f[1] = s * (p[2] * w0 - p[0] * w2);
@@ -165,22 +167,207 @@ inline bool solve6(double A[6][6], double* b) {
   return true;
 }
 
-enum Method { KAHAN = 0, MIDPOINT = 1, RK4 = 2 };
+// -- lanes: one code for a scalar and for SIMD vectors of trajectories ----------------------
+//
+// The kernels below are templates over T: double (one trajectory) or a GCC/Clang vector of
+// doubles (one trajectory per lane, structure of arrays). Every lane does the same IEEE
+// operations in the same order as the scalar code, and the module is built without FMA
+// contraction (-ffp-contract=off), so a batch, a single trajectory and every instruction
+// set (the portable build, AVX2, AVX-512, NEON) give the same numbers bit for bit.
+
+#define CLEBSCH_INLINE __attribute__((always_inline)) inline
+
+typedef double d4 __attribute__((vector_size(32)));
+typedef double d8 __attribute__((vector_size(64)));
+typedef double d16 __attribute__((vector_size(128)));
+
+template <class T>
+constexpr int width() {
+  return int(sizeof(T) / sizeof(double));
+}
+
+CLEBSCH_INLINE double get(double v, int) { return v; }
+CLEBSCH_INLINE void set(double& v, int, double a) { v = a; }
+template <class T>
+CLEBSCH_INLINE double get(const T& v, int l) {
+  return v[l];
+}
+template <class T>
+CLEBSCH_INLINE void set(T& v, int l, double a) {
+  v[l] = a;
+}
+
+CLEBSCH_INLINE bool all_positive(double v) { return v > 0.0; }
+template <class T>
+CLEBSCH_INLINE bool all_positive(const T& v) {
+  for (int l = 0; l < width<T>(); ++l)
+    if (!(v[l] > 0.0)) return false;  // NaN fails too
+  return true;
+}
+
+template <class T>
+CLEBSCH_INLINE T absolute(const T& v) {
+  return v < T{} ? -v : v;
+}
+template <class T>
+CLEBSCH_INLINE T larger(const T& a, const T& b) {
+  return a < b ? b : a;
+}
+
+// -- the structured solve of I - eps DF(x) for a Kirchhoff field -------------------------
+//
+// With e = sign eps, w = A M, v = B p, a = e w, the matrix is [[P, Q], [R, S]] with
+//   P = I + [a]x,  Q = -e [p]x A,  R = [[0, b0 p2, b0 p1], [b1 p2, 0, b1 p0], [b2 p1, b2 p0, 0]],
+//   S = [[1, c0 M2, c0 M1], [c1 M2, 1, c1 M0], [c2 M1, c2 M0, 1]],
+// b = e (B1 - B2, B2 - B0, B0 - B1), c = e (A1 - A2, A2 - A0, A0 - A1). P is a rotation
+// generator plus I: (1 + |a|^2) P^-1 u = u - a x u + (a.u) a, no pivoting. The first row
+// gives y = (y0 + G A z) / n with n = 1 + |a|^2, y0 = n P^-1 b_p and
+// G = e n P^-1 [p]x = e ([p]x + (a.p) I - p a^T + a (a x p)^T); the second row then the
+// 3x3 system (n S + R G A) z = n b_M - R y0, solved by its adjugate. No division before
+// the 3x3 determinant's. Without pivoting this is accurate while the 3x3 system is well
+// conditioned; returns a positive number when its reciprocal condition number is above
+// kStructured (every step of a moderate h), else zero, a negative number or NaN: then the
+// pivoted elimination takes over (and refuses a singular matrix).
+template <class T>
+CLEBSCH_INLINE T kirchhoff_solve(const Kirchhoff& K, double eps, const T* x, T* rhs) {
+  const double e = K.sign * eps;
+  const T p0 = x[0], p1 = x[1], p2 = x[2], M0 = x[3], M1 = x[4], M2 = x[5];
+  const T a0 = (e * K.A[0]) * M0, a1 = (e * K.A[1]) * M1, a2 = (e * K.A[2]) * M2;
+  const T n = 1.0 + ((a0 * a0 + a1 * a1) + a2 * a2);
+  const T ap = (a0 * p0 + a1 * p1) + a2 * p2;
+  const T c0 = a1 * p2 - a2 * p1, c1 = a2 * p0 - a0 * p2, c2 = a0 * p1 - a1 * p0;
+  const T G00 = e * ((ap - p0 * a0) + a0 * c0), G01 = e * ((-p2 - p0 * a1) + a0 * c1),
+          G02 = e * ((p1 - p0 * a2) + a0 * c2);
+  const T G10 = e * ((p2 - p1 * a0) + a1 * c0), G11 = e * ((ap - p1 * a1) + a1 * c1),
+          G12 = e * ((-p0 - p1 * a2) + a1 * c2);
+  const T G20 = e * ((-p1 - p2 * a0) + a2 * c0), G21 = e * ((p0 - p2 * a1) + a2 * c1),
+          G22 = e * ((ap - p2 * a2) + a2 * c2);
+  const double b0 = e * (K.B[1] - K.B[2]), b1 = e * (K.B[2] - K.B[0]), b2 = e * (K.B[0] - K.B[1]);
+  const double s0 = e * (K.A[1] - K.A[2]), s1 = e * (K.A[2] - K.A[0]), s2 = e * (K.A[0] - K.A[1]);
+  const T R01 = b0 * p2, R02 = b0 * p1, R10 = b1 * p2, R12 = b1 * p0, R20 = b2 * p1, R21 = b2 * p0;
+  // n S + (R G) A
+  const double A0 = K.A[0], A1 = K.A[1], A2 = K.A[2];
+  const T T00 = n + (R01 * G10 + R02 * G20) * A0;
+  const T T01 = n * (s0 * M2) + (R01 * G11 + R02 * G21) * A1;
+  const T T02 = n * (s0 * M1) + (R01 * G12 + R02 * G22) * A2;
+  const T T10 = n * (s1 * M2) + (R10 * G00 + R12 * G20) * A0;
+  const T T11 = n + (R10 * G01 + R12 * G21) * A1;
+  const T T12 = n * (s1 * M0) + (R10 * G02 + R12 * G22) * A2;
+  const T T20 = n * (s2 * M1) + (R20 * G00 + R21 * G10) * A0;
+  const T T21 = n * (s2 * M0) + (R20 * G01 + R21 * G11) * A1;
+  const T T22 = n + (R20 * G02 + R21 * G12) * A2;
+  // y0 = b_p - a x b_p + (a.b_p) a, and the right-hand side n b_M - R y0
+  const T u0 = rhs[0], u1 = rhs[1], u2 = rhs[2];
+  const T au = (a0 * u0 + a1 * u1) + a2 * u2;
+  const T y0 = (u0 - (a1 * u2 - a2 * u1)) + au * a0;
+  const T y1 = (u1 - (a2 * u0 - a0 * u2)) + au * a1;
+  const T y2 = (u2 - (a0 * u1 - a1 * u0)) + au * a2;
+  const T r0 = n * rhs[3] - (R01 * y1 + R02 * y2);
+  const T r1 = n * rhs[4] - (R10 * y0 + R12 * y2);
+  const T r2 = n * rhs[5] - (R20 * y0 + R21 * y1);
+  // the adjugate
+  const T C00 = T11 * T22 - T12 * T21, C01 = T12 * T20 - T10 * T22, C02 = T10 * T21 - T11 * T20;
+  const T C10 = T02 * T21 - T01 * T22, C11 = T00 * T22 - T02 * T20, C12 = T01 * T20 - T00 * T21;
+  const T C20 = T01 * T12 - T02 * T11, C21 = T02 * T10 - T00 * T12, C22 = T00 * T11 - T01 * T10;
+  const T det = (T00 * C00 + T01 * C01) + T02 * C02;
+  const T id = 1.0 / det, in = 1.0 / n;
+  const T z0 = ((C00 * r0 + C10 * r1) + C20 * r2) * id;
+  const T z1 = ((C01 * r0 + C11 * r1) + C21 * r2) * id;
+  const T z2 = ((C02 * r0 + C12 * r1) + C22 * r2) * id;
+  const T q0 = A0 * z0, q1 = A1 * z1, q2 = A2 * z2;
+  rhs[0] = (y0 + ((G00 * q0 + G01 * q1) + G02 * q2)) * in;
+  rhs[1] = (y1 + ((G10 * q0 + G11 * q1) + G12 * q2)) * in;
+  rhs[2] = (y2 + ((G20 * q0 + G21 * q1) + G22 * q2)) * in;
+  rhs[3] = z0;
+  rhs[4] = z1;
+  rhs[5] = z2;
+  // the reciprocal condition |det| / (|T| |adj T|) in the infinity norm, against kNearSingular
+  const T norm_T = larger(larger((absolute(T00) + absolute(T01)) + absolute(T02),
+                                 (absolute(T10) + absolute(T11)) + absolute(T12)),
+                          (absolute(T20) + absolute(T21)) + absolute(T22));
+  const T norm_adj = larger(larger((absolute(C00) + absolute(C10)) + absolute(C20),
+                                   (absolute(C01) + absolute(C11)) + absolute(C21)),
+                            (absolute(C02) + absolute(C12)) + absolute(C22));
+  return absolute(det) - kStructured * (norm_T * norm_adj);
+}
+
+template <class Field>
+inline bool gauss_solve(const Field& K, double eps, const double* x, double* b);
+
+// (I - eps DF(x)) d = b in place for every lane: the structured solve, and the pivoted
+// elimination for a lane whose 3x3 system is ill conditioned. False when singular.
+template <class T>
+CLEBSCH_INLINE bool implicit_lanes(const Kirchhoff& K, double eps, const T* x, T* b) {
+  T d[6] = {b[0], b[1], b[2], b[3], b[4], b[5]};
+  const T ok = kirchhoff_solve(K, eps, x, d);
+  if (!all_positive(ok)) {
+    for (int l = 0; l < width<T>(); ++l) {
+      if (get(ok, l) > 0.0) continue;
+      double xl[6], dl[6];
+      for (int i = 0; i < 6; ++i) {
+        xl[i] = get(x[i], l);
+        dl[i] = get(b[i], l);
+      }
+      if (!gauss_solve(K, eps, xl, dl)) return false;
+      for (int i = 0; i < 6; ++i) set(d[i], l, dl[i]);
+    }
+  }
+  for (int i = 0; i < 6; ++i) b[i] = d[i];
+  return true;
+}
+
+// Kahan's map of a Kirchhoff field, x' = (I - h/2 DF(x))^-1 x, as the increment
+// x' - x = (I - h/2 DF(x))^-1 h F(x) (DF(x) x = 2 F(x) for a quadratic field): an
+// equilibrium stays exactly, and the round-off is relative to the increment. False when
+// singular.
+template <class T>
+CLEBSCH_INLINE bool kahan_lanes(const Kirchhoff& K, double h, T* x) {
+  T d[6];
+  field(K, x, d);
+  for (int i = 0; i < 6; ++i) d[i] = h * d[i];
+  if (!implicit_lanes(K, 0.5 * h, x, d)) return false;
+  for (int i = 0; i < 6; ++i) x[i] = x[i] + d[i];
+  return true;
+}
+
+enum Method { KAHAN = 0, MIDPOINT = 1, RK4 = 2, KAHAN_GAUSS = 3 };
+
+// (I - eps DF(x)) y = b in place: the generic 6x6 elimination with partial pivoting (the
+// comparison loop of the benchmark; a general energy), or the structured solve of a
+// Kirchhoff field. False when the matrix is singular or nearly so.
+template <class Field>
+inline bool gauss_solve(const Field& K, double eps, const double* x, double* b) {
+  double J[6][6];
+  jacobian(K, x, J);
+  for (int i = 0; i < 6; ++i) {
+    for (int j = 0; j < 6; ++j) J[i][j] = -eps * J[i][j];
+    J[i][i] += 1.0;
+  }
+  return solve6(J, b);
+}
+inline bool implicit_solve(const General& G, double eps, const double* x, double* b) {
+  return gauss_solve(G, eps, x, b);
+}
+inline bool implicit_solve(const Kirchhoff& K, double eps, const double* x, double* b) {
+  return implicit_lanes(K, eps, x, b);
+}
+inline bool kahan_step(const Kirchhoff& K, double h, double* x) { return kahan_lanes(K, h, x); }
+inline bool kahan_step(const General& G, double h, double* x) {
+  double y[6];
+  std::copy(x, x + 6, y);
+  if (!gauss_solve(G, 0.5 * h, x, y)) return false;
+  std::copy(y, y + 6, x);
+  return true;
+}
 
 // one step in place (Field: Kirchhoff or General); returns 0 on success, 1 singular matrix, 2 Newton failure
 template <class Field>
 inline int kirchhoff_step(const Field& K, int method, double h, double* x) {
-  double J[6][6];
-  if (method == KAHAN) {
-    const double eps = 0.5 * h;
-    jacobian(K, x, J);
-    for (int i = 0; i < 6; ++i) {
-      for (int j = 0; j < 6; ++j) J[i][j] = -eps * J[i][j];
-      J[i][i] += 1.0;
-    }
+  if (method == KAHAN || method == KAHAN_GAUSS) {
     double y[6];
     std::copy(x, x + 6, y);
-    if (!solve6(J, y)) return 1;
+    if (method == KAHAN) return kahan_step(K, h, x) ? 0 : 1;
+    if (!gauss_solve(K, 0.5 * h, x, y)) return 1;
     std::copy(y, y + 6, x);
     return 0;
   }
@@ -207,12 +394,7 @@ inline int kirchhoff_step(const Field& K, int method, double h, double* x) {
     for (int i = 0; i < 6; ++i) m[i] = 0.5 * (x[i] + y[i]);
     field(K, m, f);
     for (int i = 0; i < 6; ++i) g[i] = y[i] - x[i] - h * f[i];
-    jacobian(K, m, J);
-    for (int i = 0; i < 6; ++i) {
-      for (int j = 0; j < 6; ++j) J[i][j] = -0.5 * h * J[i][j];
-      J[i][i] += 1.0;
-    }
-    if (!solve6(J, g)) return 1;
+    if (!implicit_solve(K, 0.5 * h, m, g)) return 1;
     double dmax = 0.0, ymax = 0.0;
     for (int i = 0; i < 6; ++i) {
       y[i] -= g[i];
@@ -558,7 +740,7 @@ Array field_run(const Field& K, int method, const Array& x0, double h, long step
 Array kirchhoff_run(int method, const Array& x0, const Array& coeffs, double h, long steps,
                     long every, int threads) {
   check_state(x0);
-  if (method < 0 || method > 2) throw std::invalid_argument("method: unknown native method");
+  if (method < 0 || method > 3) throw std::invalid_argument("method: unknown native method");
   const double* c = coeffs.data();
   if (coeffs.size() == 7)
     return field_run(Kirchhoff{{c[0], c[1], c[2]}, {c[3], c[4], c[5]}, c[6]}, method, x0, h,
@@ -769,7 +951,7 @@ void check_forces(const Array& forces) {
 // coeffs: (A1..A3, B1..B3, sign) of a diagonal body, or the 36 entries of K (row-major)
 py::tuple cayley_run(int method, const Array& x0, const Array& R0, const Array& r0,
                      const Array& coeffs, const Array& forces, double h, long steps, long every) {
-  if (method < 0 || method > 2) throw std::invalid_argument("method: unknown native method");
+  if (method < 0 || method > 3) throw std::invalid_argument("method: unknown native method");
   check_forces(forces);
   Pose P(x0, R0, r0, 1 + steps / every);
   const double* c = coeffs.data();
