@@ -40,13 +40,17 @@ __all__ = ["METHODS", "SPECS", "MethodSpec", "NonFiniteStateError", "SingularSte
 class MethodSpec:
     """``kind``: kahan, splitting (Lie-Poisson, under P1), p2 (under P2), midpoint, rk,
     dop853, mpmath; ``field``: X or Y; ``composition``: a key of
-    ``tables.COMPOSITIONS``; ``order``: the order the tests check."""
+    ``tables.COMPOSITIONS``; ``order``: the order the tests check; ``rotations``: the
+    rotation sub-flows of a splitting, ``"rational"`` (trig-free: the Cayley form with
+    ``tan(theta/2) ~ theta/2 (1 + theta^2/12)``, see ``reference.rational2``) or
+    ``"exact"`` (cos and sin; the P2 pieces, some of them hyperbolic, only so)."""
 
     kind: str
     field: str = "X"
     composition: str = "strang"
     order: int | None = None
     clebsch_only: bool = False
+    rotations: str = "rational"
 
 
 SPECS = {
@@ -54,8 +58,12 @@ SPECS = {
     "kahan-y": MethodSpec("kahan", "Y", order=2, clebsch_only=True),
     "splitting": MethodSpec("splitting", order=2),
     "splitting4": MethodSpec("splitting", composition=tables.ORDER4, order=4),
-    "p2-splitting": MethodSpec("p2", order=2, clebsch_only=True),
-    "p2-splitting4": MethodSpec("p2", composition=tables.ORDER4, order=4, clebsch_only=True),
+    "splitting-trig": MethodSpec("splitting", order=2, rotations="exact"),
+    "splitting4-trig": MethodSpec("splitting", composition=tables.ORDER4, order=4,
+                                  rotations="exact"),
+    "p2-splitting": MethodSpec("p2", order=2, clebsch_only=True, rotations="exact"),
+    "p2-splitting4": MethodSpec("p2", composition=tables.ORDER4, order=4, clebsch_only=True,
+                                rotations="exact"),
     "y-splitting": MethodSpec("splitting", "Y", order=2, clebsch_only=True),
     "midpoint": MethodSpec("midpoint", order=2),
     "rk4": MethodSpec("rk", order=4),
@@ -66,8 +74,8 @@ SPECS = {
 METHODS = tuple(SPECS)
 #: Methods ``integrate_rigid`` accepts: the exact SE(3) lift of the Lie-Poisson splitting,
 #: and one-step methods whose pose is rebuilt by the Cayley update.
-RIGID_METHODS = ("splitting", "splitting4", "kahan", "midpoint", "rk4", "p2-splitting",
-                 "p2-splitting4")
+RIGID_METHODS = ("splitting", "splitting4", "splitting-trig", "splitting4-trig", "kahan",
+                 "midpoint", "rk4", "p2-splitting", "p2-splitting4")
 
 _NATIVE_KIND = {"kahan": "KAHAN", "midpoint": "MIDPOINT", "rk": "RK4"}
 MAX_COUNT = 2**62  # steps and record_every: the native loops count in 64 bits
@@ -254,9 +262,11 @@ def _run_six(system, spec, xb, h, steps, every, native, threads):
         pieces, seq = _splitting(system, spec)
         if native:
             blocks, ks, ws = _native_sequence(pieces, seq)
-            out = _native.pieces_run(x6, blocks, ks, ws, h, steps, every, threads)
+            out = _native.pieces_run(x6, blocks, ks, ws, h, steps, every, threads,
+                                     _rational(spec))
         else:
-            out = _loop(lambda x, hh: ref.sequence_step(pieces, seq, x, hh), x6, h, steps, every)
+            out = _loop(lambda x, hh: ref.sequence_step(pieces, seq, x, hh, _rational(spec)),
+                        x6, h, steps, every)
     else:
         out = _native.kirchhoff_run(_native_kind(spec), x6, _native_coeffs(system, spec),
                                     h, steps, every, threads)
@@ -429,8 +439,9 @@ def _integrate_rigid(body, spec, x, R, r, F, h, steps, every, backend):
         seq = tables.compose(basic, tables.COMPOSITIONS[spec.composition])
         if native:
             blocks, ks, ws = _native_sequence(pieces, seq)
-            return _native.rigid_run(x, R, r, blocks, ks, ws, form.B, F, h, steps, every)
-        return _rigid_reference(pieces, seq, form, x, R, r, F, h, steps, every)
+            return _native.rigid_run(x, R, r, blocks, ks, ws, form.B, F, h, steps, every,
+                                     _rational(spec))
+        return _rigid_reference(pieces, seq, form, x, R, r, F, h, steps, every, _rational(spec))
     if native and spec.kind == "p2":  # the native P2 step in the paper's normal form
         nf = _normal_form(body)
         blocks, ks, ws = _native_sequence(*_splitting(nf.system, spec))
@@ -452,7 +463,7 @@ def _kick(x, R, F, t):
     return x
 
 
-def _rigid_reference(pieces, seq, form, x, R, r, F, h, steps, every):
+def _rigid_reference(pieces, seq, form, x, R, r, F, h, steps, every, rational=False):
     n = 1 + steps // every
     xs, Rs, rs = np.empty((n, 6)), np.empty((n, 3, 3)), np.empty((n, 3))
     xs[0], Rs[0], rs[0] = x, R, r
@@ -466,8 +477,8 @@ def _rigid_reference(pieces, seq, form, x, R, r, F, h, steps, every):
                 r = r + t * form.B[k] * x[k] * R[:, k]
             else:
                 # the map Q the piece applies to M, applied to the rows of R: R <- R Q^T
-                R = R @ ref.piece_matrix(pieces[k], x[k], t)[3:, 3:].T
-            x = ref.piece_flow(pieces[k], x, t)
+                R = R @ ref.piece_matrix(pieces[k], x[k], t, rational)[3:, 3:].T
+            x = ref.piece_flow(pieces[k], x, t, rational)
         if s % every == 0:
             xs[s // every], Rs[s // every], rs[s // every] = x, R, r
     return xs, Rs, rs
@@ -510,6 +521,10 @@ def _native_coeffs(system, spec: MethodSpec) -> np.ndarray:
     if _coupled(system):
         return np.ascontiguousarray(system.velocity(np.eye(6)).T)
     return structure.kirchhoff_form(system, spec.field).packed
+
+
+def _rational(spec: MethodSpec) -> bool:
+    return spec.rotations == "rational"
 
 
 def _native_kind(spec: MethodSpec) -> int:

@@ -190,7 +190,7 @@ def _order4(quick: bool) -> list:
 
             def run(x0=x0, h=h, steps=steps, blocks=blocks, ks=ks, ws=ws, out=out):
                 out["x"] = integrators._native.pieces_run(x0[None], blocks, ks, ws, h, steps,
-                                              max(1, steps // 1000), 1)[:, 0]
+                                              max(1, steps // 1000), 1, True)[:, 0]
 
             wall = _best_time(run, 3)
             E = system.integrals(out["x"])[:, 2]

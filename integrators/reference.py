@@ -115,26 +115,42 @@ def exp2(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return C, S
 
 
-def piece_flow(piece: Piece, x: np.ndarray, t: float) -> np.ndarray:
-    """``x(t) = exp(t c x_k L_k) x`` (``x_k`` is fixed), block by block."""
+def rational2(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The trig-free ``(C, S)`` of :func:`exp2` for ``q = U V = -theta^2 <= 0``: the Cayley
+    transform ``(I - N'/2)^-1 (I + N'/2) = C I + S N`` of ``N' = m N``, ``m = 1 - q/12``,
+    i.e. a rotation by ``theta'`` with ``tan(theta'/2) = (theta/2)(1 + theta^2/12)``
+    (``tan(theta/2) + O(theta^5)``). With ``q' = m^2 q``: ``C = (1 + q'/4)/(1 - q'/4)``,
+    ``S = m/(1 - q'/4)``; ``C^2 - q S^2 = 1`` exactly, so the block is an exact rotation.
+    A piece's sub-flow with it is the exact flow of ``G(x_k)`` with
+    ``G'(x_k) = theta'(t c x_k)/t`` (docs/steppers.md)."""
+    q = np.asarray(q, float)
+    m = 1.0 - q * (1.0 / 12.0)
+    qq = (m * m) * q
+    g = 1.0 / (1.0 - 0.25 * qq)
+    return 1.0 + (0.5 * qq) * g, m * g
+
+
+def piece_flow(piece: Piece, x: np.ndarray, t: float, rational: bool = False) -> np.ndarray:
+    """``x(t) = exp(t c x_k L_k) x`` (``x_k`` is fixed), block by block; ``rational``: the
+    rotations of :func:`rational2`."""
     x = np.array(x, dtype=float)
     s = (t * piece.c) * x[..., piece.k]
     for i, j, u, v in piece.blocks:
         U, V = u * s, v * s
-        C, S = exp2(U * V)
+        C, S = (rational2 if rational else exp2)(U * V)
         xi, xj = x[..., i].copy(), x[..., j].copy()
         x[..., i] = C * xi + U * S * xj
         x[..., j] = V * S * xi + C * xj
     return x
 
 
-def piece_matrix(piece: Piece, xk: float, t: float) -> np.ndarray:
+def piece_matrix(piece: Piece, xk: float, t: float, rational: bool = False) -> np.ndarray:
     """The 6x6 matrix ``exp(t c x_k L_k)`` of one trajectory, block by block."""
     E = np.eye(6)
     s = t * piece.c * xk
     for i, j, u, v in piece.blocks:
         U, V = u * s, v * s
-        C, S = exp2(np.float64(U * V))
+        C, S = (rational2 if rational else exp2)(np.float64(U * V))
         E[i, i], E[i, j], E[j, i], E[j, j] = C, U * S, V * S, C
     return E
 
@@ -146,9 +162,10 @@ def piece_flow_expm(piece: Piece, x: np.ndarray, t: float) -> np.ndarray:
     return (scipy.linalg.expm(gen) @ x[..., None])[..., 0]
 
 
-def sequence_step(pieces: Sequence[Piece], seq, x: np.ndarray, h: float) -> np.ndarray:
+def sequence_step(pieces: Sequence[Piece], seq, x: np.ndarray, h: float,
+                  rational: bool = False) -> np.ndarray:
     for k, w in seq:
-        x = piece_flow(pieces[k], x, w * h)
+        x = piece_flow(pieces[k], x, w * h, rational)
     return x
 
 

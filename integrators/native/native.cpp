@@ -19,6 +19,7 @@
 #include <stdexcept>
 #include <string>
 #include <thread>
+#include <type_traits>
 #include <vector>
 
 namespace py = pybind11;
@@ -424,6 +425,7 @@ struct Pieces {
   bool shared_q[6];  // both blocks have the same u v: one exponential serves both
   std::vector<int> seq_k;
   std::vector<double> seq_w;
+  bool rational = false;  // the rotations by rational2 instead of exp2
 };
 
 // exp([[0, U], [V, 0]]) = I + D I + S [[0, U], [V, 0]] with q = U V:
@@ -456,6 +458,21 @@ inline void exp2(double q, double& D, double& S) {
   }
 }
 
+// The trig-free sub-flow: for q = U V = -theta^2 <= 0 the rotation by theta is replaced by
+// the Cayley transform (I - N'/2)^-1 (I + N'/2) of N' = m N, N = [[0, U], [V, 0]],
+// m = 1 - q/12: a rotation by theta' with tan(theta'/2) = (theta/2)(1 + theta^2/12), which
+// is tan(theta/2) + O(theta^5). As (I + N'/2)^2 / (1 - q'/4) with q' = m^2 q:
+// D = (q'/2) / (1 - q'/4), S = m / (1 - q'/4), exactly orthogonal in exact arithmetic for
+// every step (1 - q'/4 >= 1), D computed to full relative accuracy; a shear (q = 0) is exact.
+template <class T>
+CLEBSCH_INLINE void rational2(const T& q, T& D, T& S) {
+  const T m = 1.0 - q * (1.0 / 12.0);
+  const T qq = (m * m) * q;
+  const T g = 1.0 / (1.0 - 0.25 * qq);
+  D = (0.5 * qq) * g;
+  S = m * g;
+}
+
 // the exact flow of piece k for time t; the 2x2 maps applied (for the SE(3) lift)
 struct Applied {
   int i, j;
@@ -468,7 +485,12 @@ inline int piece_flow(const Pieces& P, int k, double t, double* x, Applied* out)
   int n = 0;
   for (const Block& b : P.blocks[k]) {
     const double U = b.u * s, V = b.v * s, q = U * V;
-    if (!(n > 0 && P.shared_q[k] && q == q_prev)) exp2(q, D, S);
+    if (!(n > 0 && P.shared_q[k] && q == q_prev)) {
+      if (P.rational)
+        rational2(q, D, S);
+      else
+        exp2(q, D, S);
+    }
     q_prev = q;
     const double xi = x[b.i], xj = x[b.j], US = U * S, VS = V * S;
     x[b.i] = xi + (D * xi + US * xj);
@@ -698,6 +720,195 @@ inline void sub_flow_lanes(const SubFlow& f, Lanes& x, int nl) {
   }
 }
 
+// -- batches as structure of arrays: SIMD lanes over trajectories ---------------------------
+
+// One step of a splitting compiled for a fixed h: the first sub-flow (alone, or merged with
+// the last of the previous step when no record came between), the rest, and the last
+// sub-flow that closes a step before a record when it is merged. Only exact flows merge: two
+// rational rotations by theta and theta' are not the one by theta + theta', and the numbers
+// must not depend on record_every.
+struct Program {
+  size_t n = 0;
+  bool merge = false;
+  SubFlow first, first_open, last;
+  std::vector<SubFlow> body;
+};
+
+Program compile_program(const Pieces& P, double h, bool merge_steps) {
+  Program G;
+  G.n = P.seq_k.size();
+  // the last piece of a symmetric step is its first: between two steps with no record in
+  // between, the two sub-flows of that piece are merged into one
+  G.merge = merge_steps && G.n >= 2 && P.seq_k[0] == P.seq_k[G.n - 1];
+  G.body = compile_stretch(P, 1, G.merge ? G.n - 1 : G.n, h);
+  if (G.n) {
+    G.first = compile_flow(P, P.seq_k[0], P.seq_w[0] * h);
+    G.first_open = compile_flow(
+        P, P.seq_k[0], (G.merge ? P.seq_w[0] + P.seq_w[G.n - 1] : P.seq_w[0]) * h);
+    G.last = compile_flow(P, P.seq_k[G.n - 1], P.seq_w[G.n - 1] * h);
+  }
+  return G;
+}
+
+// A sub-flow with the rotations of rational2 on a structure of arrays (T: one value or a
+// vector of lanes per state variable). The terms of a run of shears read no variable the run
+// writes (compile_stretch fuses only such runs), so they are added in place.
+template <class T>
+CLEBSCH_INLINE void rational_flow(const SubFlow& f, T* x) {
+  if (f.kind == SubFlow::SHEARS) {
+    const size_t nt = f.terms.size();
+    for (size_t t = 0; t < nt;) {
+      const int d = f.terms[t].dst;
+      T sum = (f.terms[t].c * x[f.terms[t].a]) * x[f.terms[t].b];
+      for (++t; t < nt && f.terms[t].dst == d; ++t)
+        sum = sum + (f.terms[t].c * x[f.terms[t].a]) * x[f.terms[t].b];
+      x[d] = x[d] + sum;
+    }
+    return;
+  }
+  const T xk = x[f.k];
+  T D, S;
+  for (int n = 0; n < f.nb; ++n) {
+    const T U = f.cu[n] * xk, V = f.cv[n] * xk;
+    if (n == 0 || f.kind == SubFlow::GENERAL) rational2(U * V, D, S);  // a rotation shares q
+    const T a = x[f.i[n]], b = x[f.j[n]];
+    x[f.i[n]] = a + (D * a + S * (U * b));
+    x[f.j[n]] = b + (S * (V * a) + D * b);
+  }
+}
+
+// The kernels of the batch driver: step(x, open) advances the lanes of x by one step (false:
+// a singular step); close(x) applies a merged last sub-flow before a record.
+struct RationalSplitting {
+  const Program& G;
+  template <class T>
+  CLEBSCH_INLINE bool step(T* x, bool open) const {
+    if (G.n == 0) return true;  // no active piece: the identity
+    rational_flow(open ? G.first_open : G.first, x);
+    for (const SubFlow& f : G.body) rational_flow(f, x);
+    return true;
+  }
+  template <class T>
+  CLEBSCH_INLINE void close(T* x) const {
+    if (G.merge) rational_flow(G.last, x);
+  }
+};
+
+struct KahanKernel {
+  Kirchhoff K;
+  double h;
+  template <class T>
+  CLEBSCH_INLINE bool step(T* x, bool) const {
+    return kahan_lanes(K, h, x);
+  }
+  template <class T>
+  CLEBSCH_INLINE void close(T*) const {}
+};
+
+// The trajectories lo..hi of the batch in groups of width<T> lanes (a short last group
+// repeats its last trajectory in the spare lanes).
+template <class T, class Kernel>
+CLEBSCH_INLINE Failure soa_range(const Kernel& kernel, const double* x0, double* out, long batch,
+                                 long lo, long hi, long steps, long every) {
+  constexpr int W = width<T>();
+  for (long b = lo; b < hi; b += W) {
+    const int nl = int(std::min<long>(W, hi - b));
+    T x[6];
+    for (int l = 0; l < W; ++l) {
+      const double* row = x0 + 6 * (b + std::min(l, nl - 1));
+      for (int i = 0; i < 6; ++i) set(x[i], l, row[i]);
+    }
+    for (int l = 0; l < nl; ++l) std::copy(x0 + 6 * (b + l), x0 + 6 * (b + l) + 6, out + 6 * (b + l));
+    bool open = false;
+    for (long s = 1; s <= steps; ++s) {
+      if (!kernel.step(x, open)) return {1, s};
+      open = true;
+      if (s % every == 0) {
+        kernel.close(x);
+        open = false;
+        double* rec = out + 6 * ((s / every) * batch + b);
+        for (int l = 0; l < nl; ++l)
+          for (int i = 0; i < 6; ++i) rec[6 * l + i] = get(x[i], l);
+      }
+    }
+  }
+  return {};
+}
+
+// The instruction sets, chosen at run time: the portable build (SSE2 on x86_64, NEON on
+// aarch64) everywhere, AVX2 and AVX-512 where the CPU has them. The lanes are two registers
+// wide, so that two independent chains of sub-flows overlap.
+enum Simd { PORTABLE = 0, AVX2 = 1, AVX512 = 2 };
+const char* const kSimdNames[] = {"portable", "avx2", "avx512"};
+
+int detect_simd() {
+#if defined(__x86_64__) && defined(__GNUC__)
+  __builtin_cpu_init();
+  if (__builtin_cpu_supports("avx512f")) return AVX512;
+  if (__builtin_cpu_supports("avx2")) return AVX2;
+#endif
+  return PORTABLE;
+}
+
+int g_simd = detect_simd();
+const int g_simd_available = g_simd;
+
+template <class Kernel>
+Failure range_scalar(const Kernel& k, const double* x0, double* out, long batch, long lo, long hi,
+                     long steps, long every) {
+  return soa_range<double>(k, x0, out, batch, lo, hi, steps, every);
+}
+template <class Kernel>
+Failure range_portable(const Kernel& k, const double* x0, double* out, long batch, long lo,
+                       long hi, long steps, long every) {
+  return soa_range<d4>(k, x0, out, batch, lo, hi, steps, every);
+}
+#if defined(__x86_64__) && defined(__GNUC__)
+template <class Kernel>
+__attribute__((target("avx2"))) Failure range_avx2(const Kernel& k, const double* x0, double* out,
+                                                   long batch, long lo, long hi, long steps,
+                                                   long every) {
+  return soa_range<d8>(k, x0, out, batch, lo, hi, steps, every);
+}
+template <class Kernel>
+__attribute__((target("avx512f"))) Failure range_avx512(const Kernel& k, const double* x0,
+                                                        double* out, long batch, long lo, long hi,
+                                                        long steps, long every) {
+  return soa_range<d16>(k, x0, out, batch, lo, hi, steps, every);
+}
+#endif
+
+// A batch split across threads in whole groups of lanes; one trajectory runs the scalar
+// code (the same operations as every lane).
+template <class Kernel>
+Failure soa_run(const Kernel& k, const double* x0, double* out, long batch, long steps, long every,
+                int threads) {
+  const int simd = batch == 1 ? -1 : g_simd;
+  const long W = simd == AVX512 ? 16 : simd == AVX2 ? 8 : simd == PORTABLE ? 4 : 1;
+  auto range = [&](long lo, long hi) -> Failure {
+#if defined(__x86_64__) && defined(__GNUC__)
+    if (simd == AVX512) return range_avx512(k, x0, out, batch, lo, hi, steps, every);
+    if (simd == AVX2) return range_avx2(k, x0, out, batch, lo, hi, steps, every);
+#endif
+    if (simd == PORTABLE) return range_portable(k, x0, out, batch, lo, hi, steps, every);
+    return range_scalar(k, x0, out, batch, lo, hi, steps, every);
+  };
+  const long groups = (batch + W - 1) / W;
+  threads = int(std::max(1L, std::min<long>(threads, groups)));
+  if (threads == 1) return range(0, batch);
+  std::vector<Failure> fails(threads);
+  std::vector<std::thread> pool;
+  const long per = (groups + threads - 1) / threads;
+  for (int t = 0; t < threads; ++t)
+    pool.emplace_back([&, t] {
+      fails[t] = range(std::min(batch, t * per * W), std::min(batch, (t + 1) * per * W));
+    });
+  for (auto& th : pool) th.join();
+  for (const Failure& f : fails)
+    if (f.code) return f;
+  return {};
+}
+
 void check_state(const Array& x0) {
   if (x0.ndim() != 2 || x0.shape(1) != 6) throw std::invalid_argument("x0: expected shape (batch, 6)");
 }
@@ -722,6 +933,16 @@ Array field_run(const Field& K, int method, const Array& x0, double h, long step
   const double* in = x0.data();
   double* o = out.mutable_data();
   Failure f;
+  if constexpr (std::is_same<Field, Kirchhoff>::value) {
+    if (method == KAHAN) {
+      {
+        py::gil_scoped_release release;
+        f = soa_run(KahanKernel{K, h}, in, o, batch, steps, every, threads);
+      }
+      raise_failure(f, h);
+      return out;
+    }
+  }
   {
     py::gil_scoped_release release;
     f = run_batch(in, o, batch, steps, every, threads,
@@ -752,8 +973,9 @@ Array kirchhoff_run(int method, const Array& x0, const Array& coeffs, double h, 
   return field_run(G, method, x0, h, steps, every, threads);
 }
 
+// rational: the trig-free sub-flows of rational2, in SIMD lanes over the batch
 Array pieces_run(const Array& x0, const Array& blocks, const py::array_t<int>& seq_k,
-                 const Array& seq_w, double h, long steps, long every, int threads) {
+                 const Array& seq_w, double h, long steps, long every, int threads, bool rational) {
   check_state(x0);
   const Pieces P = make_pieces(blocks, seq_k, seq_w);
   for (int k : P.seq_k)
@@ -762,29 +984,20 @@ Array pieces_run(const Array& x0, const Array& blocks, const py::array_t<int>& s
   Array out({nrec, batch, 6L});
   const double* in = x0.data();
   double* o = out.mutable_data();
-  // the last piece of a symmetric step is its first: between two steps with no record
-  // in between, the two sub-flows of that piece are merged into one
-  const size_t n = P.seq_k.size();
-  const bool merge = n >= 2 && P.seq_k[0] == P.seq_k[n - 1];
-  // the step after its first sub-flow (and without the merged last)
-  const std::vector<SubFlow> body = compile_stretch(P, 1, merge ? n - 1 : n, h);
-  SubFlow first, first_open, last;
-  if (n) {
-    first = compile_flow(P, P.seq_k[0], P.seq_w[0] * h);
-    first_open = compile_flow(P, P.seq_k[0], (merge ? P.seq_w[0] + P.seq_w[n - 1] : P.seq_w[0]) * h);
-    last = compile_flow(P, P.seq_k[n - 1], P.seq_w[n - 1] * h);
+  const Program G = compile_program(P, h, !rational);
+  py::gil_scoped_release release;
+  if (rational) {
+    soa_run(RationalSplitting{G}, in, o, batch, steps, every, threads);
+    return out;
   }
-  {
-    py::gil_scoped_release release;
-    run_batch(in, o, batch, steps, every, threads, [&](Lanes& x, int nl, bool open) {
-      if (n == 0) return 0;  // no active piece: the identity
-      sub_flow_lanes(open ? first_open : first, x, nl);
-      for (const SubFlow& f : body) sub_flow_lanes(f, x, nl);
-      return 0;
-    }, [&](Lanes& x, int nl) {
-      if (merge) sub_flow_lanes(last, x, nl);
-    });
-  }
+  run_batch(in, o, batch, steps, every, threads, [&](Lanes& x, int nl, bool open) {
+    if (G.n == 0) return 0;  // no active piece: the identity
+    sub_flow_lanes(open ? G.first_open : G.first, x, nl);
+    for (const SubFlow& f : G.body) sub_flow_lanes(f, x, nl);
+    return 0;
+  }, [&](Lanes& x, int nl) {
+    if (G.merge) sub_flow_lanes(G.last, x, nl);
+  });
   return out;
 }
 
@@ -810,12 +1023,13 @@ inline void kick(double* x, const double* R, const double* F, long nf, double t)
 // index -1 is a kick by the constant world forces.
 py::tuple rigid_run(const Array& x0, const Array& R0, const Array& r0, const Array& blocks,
                     const py::array_t<int>& seq_k, const Array& seq_w, const Array& vel,
-                    const Array& forces, double h, long steps, long every) {
+                    const Array& forces, double h, long steps, long every, bool rational) {
   if (x0.size() != 6 || R0.size() != 9 || r0.size() != 3 || vel.size() != 3)
     throw std::invalid_argument("x0, R0, r0: expected sizes 6, 9, 3");
   if (forces.ndim() != 2 || forces.shape(1) != 6)
     throw std::invalid_argument("forces: expected shape (n, 6)");
-  const Pieces P = make_pieces(blocks, seq_k, seq_w);
+  Pieces P = make_pieces(blocks, seq_k, seq_w);
+  P.rational = rational;
   const long nrec = 1 + steps / every, nf = forces.shape(0);
   Array xs({nrec, 6L}), Rs({nrec, 3L, 3L}), rs({nrec, 3L});
   double x[6], R[9], r[3];
@@ -990,10 +1204,7 @@ py::tuple p2_cayley_run(const Array& x0, const Array& R0, const Array& r0, const
   for (int k : PC.seq_k)
     if (k < 0) throw std::invalid_argument("seq: the kicks are applied by the pose loop");
   if (n == 0) throw std::invalid_argument("seq: no active piece");
-  const bool merge = n >= 2 && PC.seq_k[0] == PC.seq_k[n - 1];
-  const std::vector<SubFlow> body = compile_stretch(PC, 1, merge ? n - 1 : n, h);
-  const SubFlow first = compile_flow(PC, PC.seq_k[0], PC.seq_w[0] * h);
-  const SubFlow last = compile_flow(PC, PC.seq_k[n - 1], PC.seq_w[n - 1] * h);
+  const Program G = compile_program(PC, h, true);
   const double* c = coeffs.data();
   const Kirchhoff K{{c[0], c[1], c[2]}, {c[3], c[4], c[5]}, c[6]};
   Pose P(x0, R0, r0, 1 + steps / every);
@@ -1006,9 +1217,9 @@ py::tuple p2_cayley_run(const Array& x0, const Array& R0, const Array& r0, const
                     z[0][i] = sign * (s * y[i]);
                     z[0][3 + i] = sign * y[3 + i];
                   }
-                  sub_flow_lanes(first, z, 1);
-                  for (const SubFlow& f : body) sub_flow_lanes(f, z, 1);
-                  if (merge) sub_flow_lanes(last, z, 1);
+                  sub_flow_lanes(G.first, z, 1);
+                  for (const SubFlow& f : G.body) sub_flow_lanes(f, z, 1);
+                  if (G.merge) sub_flow_lanes(G.last, z, 1);
                   for (int i = 0; i < 3; ++i) {
                     y[i] = sign * (z[0][i] / s);
                     y[3 + i] = sign * z[0][3 + i];
@@ -1054,21 +1265,40 @@ Array kirchhoff_field(const Array& x, const Array& coeffs, bool jac) {
 
 PYBIND11_MODULE(_native, m) {
   m.doc() = "compiled stepper loops of clebsch";
-  m.attr("abi_version") = 3;
+  m.attr("abi_version") = 4;
   m.attr("KAHAN") = int(KAHAN);
   m.attr("MIDPOINT") = int(MIDPOINT);
   m.attr("RK4") = int(RK4);
+  m.attr("KAHAN_GAUSS") = int(KAHAN_GAUSS);
   m.def("kirchhoff_run", &kirchhoff_run, py::arg("method"), py::arg("x0"), py::arg("coeffs"),
         py::arg("h"), py::arg("steps"), py::arg("every"), py::arg("threads"),
         "Kahan / midpoint / RK4 on sign * Kirchhoff(A, B) (7 coeffs) or the general field of K "
         "(36) for a batch (batch, 6)");
   m.def("pieces_run", &pieces_run, py::arg("x0"), py::arg("blocks"), py::arg("seq_k"),
         py::arg("seq_w"), py::arg("h"), py::arg("steps"), py::arg("every"), py::arg("threads"),
-        "a splitting: a sequence of exact piece flows, for a batch (batch, 6)");
+        py::arg("rational") = false,
+        "a splitting: a sequence of piece flows (exact, or with the rotations of the rational "
+        "Cayley form) for a batch (batch, 6)");
   m.def("rigid_run", &rigid_run, py::arg("x0"), py::arg("R0"), py::arg("r0"), py::arg("blocks"),
         py::arg("seq_k"), py::arg("seq_w"), py::arg("vel"), py::arg("forces"), py::arg("h"),
-        py::arg("steps"), py::arg("every"),
+        py::arg("steps"), py::arg("every"), py::arg("rational") = false,
         "a Lie-Poisson splitting lifted to SE(3), with kicks by constant world forces");
+  m.def("simd", [](py::object name) {
+    if (!name.is_none()) {
+      const std::string want = py::str(name);
+      int found = -1;
+      for (int s = 0; s <= g_simd_available; ++s)
+        if (want == kSimdNames[s]) found = s;
+      if (found < 0)
+        throw std::invalid_argument("simd: expected one of the instruction sets this CPU has "
+                                    "(portable up to " + std::string(kSimdNames[g_simd_available]) +
+                                    "), got " + want);
+      g_simd = found;
+    }
+    return std::string(kSimdNames[g_simd]);
+  }, py::arg("name") = py::none(),
+  "the instruction set of the SIMD batch loops (portable, avx2, avx512), chosen at import "
+  "from the CPU; a name sets it (for tests: every set gives the same numbers)");
   m.def("cayley_run", &cayley_run, py::arg("method"), py::arg("x0"), py::arg("R0"),
         py::arg("r0"), py::arg("coeffs"), py::arg("forces"), py::arg("h"), py::arg("steps"),
         py::arg("every"),
