@@ -608,6 +608,10 @@ struct SubFlow {
   // a rotation: q = cq x_k^2, and below |q| = 2^-12 the short series of exp2 with the
   // powers of cq folded in (one product less on the chain through x_k)
   double cq = 0.0, ylim = -1.0, dD[4] = {0, 0, 0, 0}, dS[3] = {0, 0, 0};
+  // rational2 of block n as polynomials in y = x_k^2 (q = U V = cq_n y, cq_n = cu cv):
+  // m = 1 + rm y, q'/2 = y (rd0 + rd1 y + rd2 y^2), 1 - q'/4 = 1 + y (re0 + re1 y + re2 y^2);
+  // the denominator by Estrin's scheme, so that its division starts early
+  double rm[2] = {0, 0}, rd[2][3] = {{0, 0, 0}, {0, 0, 0}}, re[2][3] = {{0, 0, 0}, {0, 0, 0}};
 };
 
 SubFlow compile_flow(const Pieces& P, int k, double t) {
@@ -630,6 +634,16 @@ SubFlow compile_flow(const Pieces& P, int k, double t) {
   if (!shear) {
     f.kind = (f.nb == 2 && P.shared_q[k]) ? SubFlow::ROTATION : SubFlow::GENERAL;
     f.terms.clear();
+  }
+  for (int n = 0; n < f.nb; ++n) {
+    const double cq = f.cu[n] * f.cv[n], c = -cq / 12.0;
+    f.rm[n] = c;
+    f.rd[n][0] = 0.5 * cq;
+    f.rd[n][1] = cq * c;
+    f.rd[n][2] = 0.5 * cq * (c * c);
+    f.re[n][0] = -0.25 * cq;
+    f.re[n][1] = -0.5 * cq * c;
+    f.re[n][2] = -0.25 * cq * (c * c);
   }
   std::stable_sort(f.terms.begin(), f.terms.end(),
                    [](const Term& p, const Term& q) { return p.dst < q.dst; });
@@ -766,14 +780,22 @@ CLEBSCH_INLINE void rational_flow(const SubFlow& f, T* x) {
     }
     return;
   }
-  const T xk = x[f.k];
-  T D, S;
+  // x_i += (q'/2 x_i + m U x_j) / (1 - q'/4), x_j += (m V x_i + q'/2 x_j) / (1 - q'/4): the
+  // products wait for the division at the end only
+  const T xk = x[f.k], y = xk * xk, y2 = y * y;
+  T Dn, m, g;
   for (int n = 0; n < f.nb; ++n) {
+    if (n == 0 || f.kind == SubFlow::GENERAL) {  // a rotation's blocks share q
+      const double* e = f.re[n];
+      const double* d = f.rd[n];
+      g = 1.0 / ((1.0 + e[0] * y) + y2 * (e[1] + e[2] * y));
+      Dn = y * ((d[0] + d[1] * y) + d[2] * y2);
+      m = 1.0 + f.rm[n] * y;
+    }
     const T U = f.cu[n] * xk, V = f.cv[n] * xk;
-    if (n == 0 || f.kind == SubFlow::GENERAL) rational2(U * V, D, S);  // a rotation shares q
     const T a = x[f.i[n]], b = x[f.j[n]];
-    x[f.i[n]] = a + (D * a + S * (U * b));
-    x[f.j[n]] = b + (S * (V * a) + D * b);
+    x[f.i[n]] = a + (Dn * a + m * (U * b)) * g;
+    x[f.j[n]] = b + (m * (V * a) + Dn * b) * g;
   }
 }
 
