@@ -153,7 +153,8 @@ def test_order_on_the_euler_top(method):
 
 
 @pytest.mark.parametrize("method", ["kahan", "splitting", "p2-splitting", "midpoint", "rk4",
-                                    "splitting4", "p2-splitting4", "kahan-y", "y-splitting"])
+                                    "splitting4", "p2-splitting4", "kahan-y", "y-splitting",
+                                    "splitting-trig", "splitting4-trig"])
 def test_order_on_the_clebsch_system(method):
     T, hs = 2.0, (0.1, 0.05)
     field = SPECS[method].field
@@ -185,7 +186,7 @@ def drift(values):
 
 
 @pytest.mark.parametrize("method,kept", [("splitting", (0, 1)), ("splitting4", (0, 1)),
-                                         ("p2-splitting", (1, 2))])
+                                         ("splitting4-trig", (0, 1)), ("p2-splitting", (1, 2))])
 def test_invariants_to_round_off_over_a_million_steps(method, kept):
     """10^6 steps of splitting4 are 4 10^7 sub-flows: the round-off random walk of the
     stored state alone is a few 1e-13 of |p||M|. The start has p.M = 0.92 |p||M|; from X0

@@ -81,11 +81,12 @@ def test_symmetric_compositions_compose_the_strang_step():
 SYSTEMS = [ClebschSystem(), KirchhoffBody([1.0, 2.0, 3.0], [4.0, 5.0, 7.0])]
 
 
+@pytest.mark.parametrize("rational", [False, True], ids=["trig", "rational"])
 @pytest.mark.parametrize("name", ORDER4)
 @pytest.mark.parametrize("system", SYSTEMS, ids=["clebsch", "body"])
-def test_order_four_of_every_set(name, system):
-    """The numpy reference of the Lie-Poisson splitting composed by each set, against
-    DOP853 at rtol = atol = 1e-13."""
+def test_order_four_of_every_set(name, system, rational):
+    """The numpy reference of the Lie-Poisson splitting composed by each set, with exact
+    or with rational rotations, against DOP853 at rtol = atol = 1e-13."""
     T, hs = 2.0, (0.1, 0.05)
     want = reference.dop853(system.X, X0[None], np.array([0.0, T]))[-1, 0]
     pieces, seq = integrators._splitting(system, MethodSpec("splitting", composition=name))
@@ -93,33 +94,37 @@ def test_order_four_of_every_set(name, system):
     for h in hs:
         x = X0
         for _ in range(round(T / h)):
-            x = reference.sequence_step(pieces, seq, x, h)
+            x = reference.sequence_step(pieces, seq, x, h, rational)
         err.append(np.max(np.abs(x - want)))
     assert abs(np.log(err[0] / err[1]) / np.log(2) - 4) < 0.3, err
 
 
 @pytest.mark.skipif(integrators._native is None, reason="native module not built")
+@pytest.mark.parametrize("rational", [False, True], ids=["trig", "rational"])
 @pytest.mark.parametrize("name", ORDER4)
-def test_native_sequence_matches_reference_for_every_set(name):
-    """The compiled sub-flows (shears fused, rotations by one exponential) against the
-    numpy reference: 1e-13 over one step, 1e-10 over a thousand."""
+def test_native_sequence_matches_reference_for_every_set(name, rational):
+    """The compiled sub-flows (shears fused, rotations by one exponential or by the
+    rational Cayley form) against the numpy reference: 1e-13 over one step, 1e-10 over a
+    thousand."""
     system = ClebschSystem()
     pieces, seq = integrators._splitting(system, MethodSpec("splitting", composition=name))
     blocks, ks, ws = integrators._native_sequence(pieces, seq)
     xb = np.array([X0, [0.1, 0.2, -0.3, 0.5, -0.6, 0.2]])
     for steps, h, tol in ((1, 0.3, 1e-13), (1000, 0.01, 1e-10)):
-        got = integrators._native.pieces_run(xb, blocks, ks, ws, h, steps, steps, 1)[-1]
+        got = integrators._native.pieces_run(xb, blocks, ks, ws, h, steps, steps, 1,
+                                             rational)[-1]
         x = xb
         for _ in range(steps):
-            x = reference.sequence_step(pieces, seq, x, h)
+            x = reference.sequence_step(pieces, seq, x, h, rational)
         assert np.max(np.abs(got - x)) / np.max(np.abs(x)) < tol
 
 
 @pytest.mark.skipif(integrators._native is None, reason="native module not built")
-@pytest.mark.parametrize("method", ["splitting4", "p2-splitting4", "splitting"])
+@pytest.mark.parametrize("method", ["splitting4-trig", "p2-splitting4", "splitting-trig",
+                                    "splitting4"])
 def test_large_sub_steps_match_reference(method):
     """Large steps take the trigonometric and hyperbolic closed forms of the native
-    exponentials (the P2 pieces have both)."""
+    exponentials (the P2 pieces have both), and the rational rotations far from 0."""
     xb = np.array([X0, [0.1, 0.2, -0.3, 0.5, -0.6, 0.2]])
     for h in (0.5, -1.5):
         got = integrators.integrate(SYSTEMS[0], xb, h, 1, method)
