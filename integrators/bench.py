@@ -8,11 +8,16 @@ system over ``T`` at several ``h``: wall time, the final error against the mpmat
 reference (of ``Y`` for the Y flows), the largest relative drift of f1..f4. Long spans:
 the same drifts (no reference needed) over ``T`` up to 10^6, where the error growth of
 the methods that do not keep the energy shows. The order-4 compositions: energy and
-trajectory error at equal cost on the Clebsch system and on a physical ellipsoid.
+trajectory error at equal cost on the Clebsch system and on a physical ellipsoid. Side by
+side: the cost ratios of the targets, timed interleaved in one process (Kahan against the
+same loop with the generic pivoted 6x6 elimination, splitting4 in RK4 steps, batch over
+single rates). Crossovers: for each span, the span from which splitting4 (and midpoint)
+has the smaller energy error than RK4 at equal wall time, drawn by ``--png``.
 """
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -93,7 +98,7 @@ def _work_precision(system, quick: bool) -> tuple[list, dict]:
             rows.append({"method": method, "h": h, "wall_s": wall,
                          "traj_err": float(np.max(np.abs(x[-1] - exact[SPECS[method].field]))),
                          "drift": _drift(system.integrals(x))})
-    return rows, {"T": T, **_targets(rows)}
+    return rows, {"T": T, **_targets(rows, T)}
 
 
 def _at_equal_time(rows, method="splitting4", other="rk4", key="f3"):
@@ -120,24 +125,39 @@ def _pareto(rows) -> list:
             if not any(t2 <= t and e2 < e or t2 < t and e2 <= e for t2, e2, *_ in pts)]
 
 
-def _targets(rows) -> dict:
+#: the methods whose energy error is compared with RK4's at equal wall time
+CROSSING = ("splitting4", "midpoint")
+
+
+def _crossover(T: float, matched: list) -> float | None:
+    """The span from which ``method`` has the smaller energy error than RK4 at equal wall
+    time, from the points matched at span ``T``: RK4's error grows linearly in time while
+    a structure-preserving method's stays bounded, and both costs grow linearly, so the
+    point of ratio ``e / e_rk4`` crosses at ``T * ratio``; the best point (least span)."""
+    return min((T * m["ratio"] for m in matched), default=None)
+
+
+def _targets(rows, T: float | None = None) -> dict:
     ratio, matched = _at_equal_time(rows)
-    return {"splitting4_over_rk4_energy_at_equal_time": ratio, "matched": matched,
-            "pareto_front": _pareto(rows)}
+    out = {"splitting4_over_rk4_energy_at_equal_time": ratio, "matched": matched,
+           "pareto_front": _pareto(rows)}
+    if T is not None:
+        out["crossover"] = {m: _crossover(T, _at_equal_time(rows, m)[1]) for m in CROSSING}
+    return out
 
 
 #: long spans: the methods and steps measured (each run once; the drifts need no
 #: reference). rk4's steps bracket splitting4's wall times.
 LONG_SPANS = {
     1e4: {"splitting4": (0.4, 0.2, 0.1), "rk4": (0.2, 0.1, 0.05, 0.02, 0.01),
-          "splitting": (0.02,), "p2-splitting4": (0.2,), "p2-splitting": (0.1,),
-          "midpoint": (0.2,), "kahan": (0.05,)},
-    1e6: {"splitting4": (0.4, 0.2), "rk4": (0.1, 0.05, 0.02), "midpoint": (0.2,),
+          "splitting": (0.02,), "splitting4-trig": (0.2,), "p2-splitting4": (0.2,),
+          "p2-splitting": (0.1,), "midpoint": (0.4, 0.2, 0.1), "kahan": (0.05,)},
+    1e6: {"splitting4": (0.4, 0.2), "rk4": (0.1, 0.05, 0.02), "midpoint": (0.4, 0.2),
           "p2-splitting": (0.2,)},
     1e7: {"splitting4": (0.4,), "rk4": (0.05, 0.02)},
 }
 LONG_SPANS_QUICK = {1e3: {"splitting4": (0.4, 0.2), "rk4": (0.1, 0.05, 0.02),
-                          "midpoint": (0.2,)}}
+                          "midpoint": (0.4, 0.2)}}
 
 
 def _long_spans(system, quick: bool) -> list:
@@ -149,7 +169,7 @@ def _long_spans(system, quick: bool) -> list:
                 wall, x = _timed_run(system, method, h, T, 2000, 1)
                 rows.append({"method": method, "h": h, "wall_s": wall,
                              "drift": _drift(system.integrals(x))})
-        out.append({"T": T, "rows": rows, **_targets(rows)})
+        out.append({"T": T, "rows": rows, **_targets(rows, T)})
     return out
 
 
@@ -247,17 +267,110 @@ def _rigid_speed(quick: bool) -> dict:
     return out
 
 
+def _interleaved(runs: dict, repeats: int) -> dict:
+    """The best wall time of each callable, run in turns (A B C A B C ...) so that a
+    change of the machine's load falls on all of them alike."""
+    best = dict.fromkeys(runs, np.inf)
+    for _ in range(repeats):
+        for name, fn in runs.items():
+            t0 = time.perf_counter()
+            fn()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    return best
+
+
+def _side_by_side(system, quick: bool) -> dict:
+    """The cost ratios of the targets, timed interleaved in one process: Kahan's map (the
+    structured solve) against the same native loop with the generic 6x6 elimination with
+    partial pivoting; a splitting4 (and splitting4-trig) step in RK4 steps; a batch of 10^4
+    on both cores against one trajectory, per trajectory-step."""
+    native = integrators._native
+    n, nb, batch = (50000, 20, 1000) if quick else (300000, 100, 10000)
+    x1 = X0[None]
+    xb = X0 + 0.05 * np.random.default_rng(0).normal(size=(batch, 6))
+    coeffs = structure.kirchhoff_form(system).packed
+
+    def one(method, steps=n):
+        return lambda: integrate(system, X0, H, steps, method, record_every=steps)
+
+    def many(method):
+        return lambda: integrate(system, xb, H, nb, method, record_every=nb)
+
+    runs = {"kahan": lambda: native.kirchhoff_run(native.KAHAN, x1, coeffs, H, n, n, 1),
+            "kahan_gauss": lambda: native.kirchhoff_run(native.KAHAN_GAUSS, x1, coeffs, H, n,
+                                                        n, 1),
+            "rk4": one("rk4"), "splitting4": one("splitting4", n // 4),
+            "splitting4-trig": one("splitting4-trig", n // 4), "splitting": one("splitting"),
+            "kahan_batch": many("kahan"), "splitting_batch": many("splitting"),
+            "splitting4_batch": many("splitting4")}
+    t = _interleaved(runs, 3 if quick else 7)
+    per_step = {k: t[k] / n for k in ("kahan", "kahan_gauss", "rk4", "splitting")}
+    per_step.update({k: t[k] / (n // 4) for k in ("splitting4", "splitting4-trig")})
+    per_step.update({k: t[k] / (nb * batch) for k in t if k.endswith("_batch")})
+    return {"per_step_s": per_step, "simd": native.simd(), "batch": batch,
+            "load_average": list(os.getloadavg()),
+            "kahan_over_gauss": per_step["kahan_gauss"] / per_step["kahan"],
+            "splitting4_in_rk4_steps": per_step["splitting4"] / per_step["rk4"],
+            "splitting4_trig_in_rk4_steps": per_step["splitting4-trig"] / per_step["rk4"],
+            "kahan_batch_gain": per_step["kahan"] / per_step["kahan_batch"],
+            "splitting_batch_gain": per_step["splitting"] / per_step["splitting_batch"],
+            "splitting4_batch_gain": per_step["splitting4"] / per_step["splitting4_batch"]}
+
+
 def run(args) -> dict:
     quick = bool(getattr(args, "quick", False))
     system = ClebschSystem()
+    side = _side_by_side(system, quick) if integrators._native is not None else None
     steppers = {m: _speed(system, m, quick) for m in METHODS}
     rigid = _rigid_speed(quick)
     wp, targets = _work_precision(system, quick)
     targets["long_spans"] = _long_spans(system, quick)
     if integrators._native is not None:
         targets["order4_compositions"] = _order4(quick)
-    return {"steppers": steppers, "rigid_steps_per_s": rigid, "work_precision": wp,
-            "steppers_targets": targets}
+        targets["side_by_side"] = side
+    result = {"steppers": steppers, "rigid_steps_per_s": rigid, "work_precision": wp,
+              "steppers_targets": targets}
+    if getattr(args, "png", None):
+        plot_crossovers(args.png, result)
+    return result
+
+
+def plot_crossovers(path, result) -> None:
+    """One panel per span: the energy (f3) error of RK4, splitting4 and midpoint against
+    wall time, one point per step, the crossovers in the titles."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from plugin.output import atomic_path
+
+    t = result["steppers_targets"]
+    spans = [(t["T"], result["work_precision"], t)]
+    spans += [(s["T"], s["rows"], s) for s in t.get("long_spans", [])]
+    fig, axes = plt.subplots(1, len(spans), figsize=(4.2 * len(spans), 3.6), squeeze=False,
+                             layout="constrained")
+    for ax, (T, rows, span) in zip(axes[0], spans):
+        for method in ("rk4", *CROSSING):
+            pts = sorted((r["wall_s"], max(r["drift"]["f3"], 1e-17)) for r in rows
+                         if r["method"] == method)
+            if pts:
+                ax.loglog(*zip(*pts), marker="o", label=method)
+        cross = ", ".join(f"{m} {_span(v)}" for m, v in span.get("crossover", {}).items())
+        ax.set_title(f"T = {T:g}; crossover: {cross}", fontsize=8)
+        ax.set_xlabel("wall time [s]")
+        ax.grid(True, which="major", alpha=0.3)
+    axes[0, 0].set_ylabel("max relative energy (f3) error")
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("work-precision at equal wall time (Clebsch system, one trajectory)",
+                 fontsize=10)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120)
+    plt.close(fig)
+
+
+def _span(value) -> str:
+    return "n/a" if value is None else f"T >= {value:.2g}"
 
 
 def _drift_rows(rows, traj: bool) -> list[str]:
@@ -271,6 +384,31 @@ def _drift_rows(rows, traj: bool) -> list[str]:
             line += f"{r['traj_err']:>10.1e}"
         lines.append(line + "".join(f"{r['drift'][k]:>10.1e}" for k in names))
     return lines
+
+
+def _crossings(t) -> list[str]:
+    cross = t.get("crossover")
+    if not cross:
+        return []
+    return ["  crossover (energy error below RK4's at equal wall time, from the best point): "
+            + "; ".join(f"{m} {_span(v)}" for m, v in cross.items())]
+
+
+def _side_table(s) -> list[str]:
+    if not s:
+        return []
+    ns = {k: v * 1e9 for k, v in s["per_step_s"].items()}
+    return [f"side by side (interleaved in one process, best of several; SIMD {s['simd']}; "
+            f"load average {s['load_average'][0]:.2f}):",
+            f"  Kahan {ns['kahan']:.3g} ns/step, generic pivoted 6x6 loop "
+            f"{ns['kahan_gauss']:.3g} ns: x{s['kahan_over_gauss']:.3g} (target >= 2)",
+            f"  splitting4 {ns['splitting4']:.3g} ns/step = {s['splitting4_in_rk4_steps']:.3g} "
+            f"RK4 steps of {ns['rk4']:.3g} ns (target <= 3); splitting4-trig "
+            f"{s['splitting4_trig_in_rk4_steps']:.3g}",
+            f"  batch of {s['batch']} on both cores over one trajectory: Kahan "
+            f"x{s['kahan_batch_gain']:.3g} (target >= 4), splitting x"
+            f"{s['splitting_batch_gain']:.3g}, splitting4 x{s['splitting4_batch_gain']:.3g} "
+            "(targets >= 6)"]
 
 
 def _front(t) -> str:
@@ -311,13 +449,16 @@ def table(result) -> str:
                  "mpmath reference; max relative drift)")
     lines += _drift_rows(result["work_precision"], traj=True)
     lines += _ratio(t)
+    lines += _crossings(t)
     lines.append(_front(t))
     for span in t.get("long_spans", []):
         lines.append(f"long span T = {span['T']:g} (Clebsch system; max relative drift, "
                      "one run each)")
         lines += _drift_rows(span["rows"], traj=False)
         lines += _ratio(span)
+        lines += _crossings(span)
         lines.append(_front(span))
+    lines += _side_table(t.get("side_by_side"))
     rows = t.get("order4_compositions")
     if rows:
         lines.append("order-4 compositions of the Lie-Poisson splitting at equal cost "

@@ -116,18 +116,18 @@ def exp2(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def rational2(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The trig-free ``(C, S)`` of :func:`exp2` for ``q = U V = -theta^2 <= 0``: the Cayley
-    transform ``(I - N'/2)^-1 (I + N'/2) = C I + S N`` of ``N' = m N``, ``m = 1 - q/12``,
-    i.e. a rotation by ``theta'`` with ``tan(theta'/2) = (theta/2)(1 + theta^2/12)``
-    (``tan(theta/2) + O(theta^5)``). With ``q' = m^2 q``: ``C = (1 + q'/4)/(1 - q'/4)``,
-    ``S = m/(1 - q'/4)``; ``C^2 - q S^2 = 1`` exactly, so the block is an exact rotation.
-    A piece's sub-flow with it is the exact flow of ``G(x_k)`` with
-    ``G'(x_k) = theta'(t c x_k)/t`` (docs/steppers.md)."""
+    """The trig-free ``(C, S)`` of :func:`exp2` for ``q = U V = -theta^2 <= 0``: the
+    rotation by ``theta'`` whose half-angle tangent is the Pade approximant
+    ``x / (1 - x^2/3)`` of ``tan(x)``, ``x = theta/2`` (it misses by ``x^5/45``:
+    ``theta' = theta - theta^5/720 + O(theta^7)``). With ``u = 1 - x^2/3 = 1 + q/12`` and
+    ``den = u^2 + x^2 = u^2 - q/4 > 0``: ``C = 1 + (q/2)/den``, ``S = u/den``, and
+    ``C^2 - q S^2 = 1`` exactly: the block is an exact rotation for every step. A piece's
+    sub-flow with it is the exact flow of ``G(x_k)`` with ``G'(x_k) = theta'(t c x_k)/t``
+    (docs/steppers.md)."""
     q = np.asarray(q, float)
-    m = 1.0 - q * (1.0 / 12.0)
-    qq = (m * m) * q
-    g = 1.0 / (1.0 - 0.25 * qq)
-    return 1.0 + (0.5 * qq) * g, m * g
+    u = 1.0 + q * (1.0 / 12.0)
+    g = 1.0 / (u * u - 0.25 * q)
+    return 1.0 + (0.5 * q) * g, u * g
 
 
 def piece_flow(piece: Piece, x: np.ndarray, t: float, rational: bool = False) -> np.ndarray:

@@ -40,6 +40,9 @@ def register(sub):
                    help=f"comma-separated sections to run (of {', '.join(SECTIONS)})")
     p.add_argument("--quick", action="store_true", help="smaller workloads (for smoke tests)")
     p.add_argument("--json", default=None, metavar="PATH", help="write the figures as JSON")
+    p.add_argument("--png", default=None, metavar="PATH",
+                   help="draw the steppers' energy error against wall time per span, with the "
+                        "crossovers (needs the steppers section and matplotlib)")
     p.set_defaults(func=run)
 
 
@@ -55,6 +58,14 @@ def run(args) -> int:
             raise ValueError(f"--only: section {name!r} is not built yet")
     if args.json:
         check_writable(args.json, "--json")
+    if args.png:
+        from plugin.cli_compare import check_png
+        from plugin.output import check_distinct
+
+        if "steppers" not in names:
+            raise ValueError("--png: draws the steppers section; add it to --only")
+        check_png(args.png)
+        check_distinct([("--json", args.json), ("--png", args.png)])
     result = {}
     for name in names:
         mod = available[name]

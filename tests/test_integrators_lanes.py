@@ -24,23 +24,25 @@ def rel(a, b):
 
 
 def test_rational_rotation_is_an_exact_rotation_by_the_modified_angle():
-    """C = cos theta', theta S = sin theta' with tan(theta'/2) = theta/2 (1 + theta^2/12),
-    for every angle (no pole for q <= 0): an exact rotation up to round-off."""
+    """C = cos theta', theta S = sin theta' with tan(theta'/2) = x / (1 - x^2/3),
+    x = theta/2, for every angle (no pole for q <= 0): an exact rotation up to round-off."""
     theta = np.linspace(0.0, 12.0, 241)
     C, S = reference.rational2(-theta**2)
     assert np.max(np.abs(C**2 + (theta * S) ** 2 - 1.0)) < 1e-15
-    modified = 2.0 * np.arctan(0.5 * theta * (1.0 + theta**2 / 12.0))
+    x = 0.5 * theta
+    modified = 2.0 * np.arctan2(x, 1.0 - x**2 / 3.0)
     assert np.max(np.abs(C - np.cos(modified))) < 1e-14
     assert np.max(np.abs(theta * S - np.sin(modified))) < 1e-14
 
 
 def test_modified_angle_is_fifth_order_close():
-    """tan(x) = x + x^3/3 + 2 x^5/15 + ..., so with x = theta/2 the approximant misses
-    tan(theta/2) by theta^5/240 and theta' = theta - theta^5/120 + O(theta^7)."""
+    """tan(x) = x + x^3/3 + 2 x^5/15 + ... and x / (1 - x^2/3) = x + x^3/3 + x^5/9 + ...:
+    with x = theta/2 the approximant misses tan(theta/2) by x^5/45 = theta^5/1440, and
+    theta' = theta - theta^5/720 + O(theta^7)."""
     theta = np.array([0.02, 0.04, 0.08])
     C, S = reference.rational2(-theta**2)
     modified = np.arctan2(theta * S, C)
-    assert np.allclose((modified - theta) / theta**5, -1.0 / 120.0, rtol=2e-2)
+    assert np.allclose((modified - theta) / theta**5, -1.0 / 720.0, rtol=2e-2)
 
 
 @pytest.mark.parametrize("system", [CL, BODY], ids=["clebsch", "body"])
@@ -57,7 +59,7 @@ def test_rational_sub_flow_is_the_exact_flow_of_a_modified_hamiltonian(system):
                 assert rel(got, reference.piece_flow_expm(piece, x, t)) < 1e-14
                 continue
             theta = t * piece.c * x[:, piece.k]
-            ratio = 2.0 * np.arctan(0.5 * theta * (1.0 + theta**2 / 12.0)) / theta
+            ratio = 2.0 * np.arctan2(0.5 * theta, 1.0 - theta**2 / 12.0) / theta
             want = [reference.piece_flow_expm(piece, xi, t * r) for xi, r in zip(x, ratio)]
             assert rel(got, np.array(want)) < 1e-13
 

@@ -178,9 +178,9 @@ inline bool solve6(double A[6][6], double* b) {
 
 #define CLEBSCH_INLINE __attribute__((always_inline)) inline
 
+typedef double d2 __attribute__((vector_size(16)));
 typedef double d4 __attribute__((vector_size(32)));
 typedef double d8 __attribute__((vector_size(64)));
-typedef double d16 __attribute__((vector_size(128)));
 
 template <class T>
 constexpr int width() {
@@ -458,19 +458,20 @@ inline void exp2(double q, double& D, double& S) {
   }
 }
 
-// The trig-free sub-flow: for q = U V = -theta^2 <= 0 the rotation by theta is replaced by
-// the Cayley transform (I - N'/2)^-1 (I + N'/2) of N' = m N, N = [[0, U], [V, 0]],
-// m = 1 - q/12: a rotation by theta' with tan(theta'/2) = (theta/2)(1 + theta^2/12), which
-// is tan(theta/2) + O(theta^5). As (I + N'/2)^2 / (1 - q'/4) with q' = m^2 q:
-// D = (q'/2) / (1 - q'/4), S = m / (1 - q'/4), exactly orthogonal in exact arithmetic for
-// every step (1 - q'/4 >= 1), D computed to full relative accuracy; a shear (q = 0) is exact.
+// The trig-free sub-flow: for q = U V = -theta^2 <= 0, N = [[0, U], [V, 0]], the rotation
+// exp(N) by theta is replaced by the rotation whose half-angle tangent is the Pade
+// approximant tau = x / (1 - x^2/3) of tan(x), x = theta/2 (tan(x) - tau = x^5/45 + ...):
+// cos = (u^2 - x^2) / (u^2 + x^2), sin = 2 x u / (u^2 + x^2) with u = 1 - x^2/3 = 1 + q/12,
+// i.e. x += D x + S N x with D = (q/2) / den, S = u / den, den = u^2 - q/4 > 0 (the Cayley
+// transform (I - tau J)^-1 (I + tau J) of the unit generator J = N / theta): an exact
+// rotation in exact arithmetic for every step, D to full relative accuracy; a shear (q = 0)
+// is exact.
 template <class T>
 CLEBSCH_INLINE void rational2(const T& q, T& D, T& S) {
-  const T m = 1.0 - q * (1.0 / 12.0);
-  const T qq = (m * m) * q;
-  const T g = 1.0 / (1.0 - 0.25 * qq);
-  D = (0.5 * qq) * g;
-  S = m * g;
+  const T u = 1.0 + q * (1.0 / 12.0);
+  const T g = 1.0 / (u * u - 0.25 * q);
+  D = (0.5 * q) * g;
+  S = u * g;
 }
 
 // the exact flow of piece k for time t; the 2x2 maps applied (for the SE(3) lift)
@@ -608,10 +609,9 @@ struct SubFlow {
   // a rotation: q = cq x_k^2, and below |q| = 2^-12 the short series of exp2 with the
   // powers of cq folded in (one product less on the chain through x_k)
   double cq = 0.0, ylim = -1.0, dD[4] = {0, 0, 0, 0}, dS[3] = {0, 0, 0};
-  // rational2 of block n as polynomials in y = x_k^2 (q = U V = cq_n y, cq_n = cu cv):
-  // m = 1 + rm y, q'/2 = y (rd0 + rd1 y + rd2 y^2), 1 - q'/4 = 1 + y (re0 + re1 y + re2 y^2);
-  // the denominator by Estrin's scheme, so that its division starts early
-  double rm[2] = {0, 0}, rd[2][3] = {{0, 0, 0}, {0, 0, 0}}, re[2][3] = {{0, 0, 0}, {0, 0, 0}};
+  // rational2 of block n in y = x_k^2 (q = U V = cq y, cq = cu cv): u = 1 + ru y,
+  // q/2 = rd y, den = u^2 - q/4 = (1 + re0 y) + re1 y^2, so that its division starts early
+  double ru[2] = {0, 0}, rd[2] = {0, 0}, re[2][2] = {{0, 0}, {0, 0}};
 };
 
 SubFlow compile_flow(const Pieces& P, int k, double t) {
@@ -636,14 +636,11 @@ SubFlow compile_flow(const Pieces& P, int k, double t) {
     f.terms.clear();
   }
   for (int n = 0; n < f.nb; ++n) {
-    const double cq = f.cu[n] * f.cv[n], c = -cq / 12.0;
-    f.rm[n] = c;
-    f.rd[n][0] = 0.5 * cq;
-    f.rd[n][1] = cq * c;
-    f.rd[n][2] = 0.5 * cq * (c * c);
-    f.re[n][0] = -0.25 * cq;
-    f.re[n][1] = -0.5 * cq * c;
-    f.re[n][2] = -0.25 * cq * (c * c);
+    const double cq = f.cu[n] * f.cv[n];
+    f.ru[n] = cq / 12.0;
+    f.rd[n] = 0.5 * cq;
+    f.re[n][0] = -cq / 12.0;
+    f.re[n][1] = (cq * cq) / 144.0;
   }
   std::stable_sort(f.terms.begin(), f.terms.end(),
                    [](const Term& p, const Term& q) { return p.dst < q.dst; });
@@ -780,77 +777,84 @@ CLEBSCH_INLINE void rational_flow(const SubFlow& f, T* x) {
     }
     return;
   }
-  // x_i += (q'/2 x_i + m U x_j) / (1 - q'/4), x_j += (m V x_i + q'/2 x_j) / (1 - q'/4): the
-  // products wait for the division at the end only
+  // x_i += (q/2 x_i + u U x_j) / den, x_j += (u V x_i + q/2 x_j) / den: the products wait
+  // for the division at the end only
   const T xk = x[f.k], y = xk * xk, y2 = y * y;
-  T Dn, m, g;
+  T Dn, u, g;
   for (int n = 0; n < f.nb; ++n) {
     if (n == 0 || f.kind == SubFlow::GENERAL) {  // a rotation's blocks share q
-      const double* e = f.re[n];
-      const double* d = f.rd[n];
-      g = 1.0 / ((1.0 + e[0] * y) + y2 * (e[1] + e[2] * y));
-      Dn = y * ((d[0] + d[1] * y) + d[2] * y2);
-      m = 1.0 + f.rm[n] * y;
+      g = 1.0 / ((1.0 + f.re[n][0] * y) + f.re[n][1] * y2);
+      Dn = f.rd[n] * y;
+      u = 1.0 + f.ru[n] * y;
     }
     const T U = f.cu[n] * xk, V = f.cv[n] * xk;
     const T a = x[f.i[n]], b = x[f.j[n]];
-    x[f.i[n]] = a + (Dn * a + m * (U * b)) * g;
-    x[f.j[n]] = b + (m * (V * a) + Dn * b) * g;
+    x[f.i[n]] = a + (Dn * a + u * (U * b)) * g;
+    x[f.j[n]] = b + (u * (V * a) + Dn * b) * g;
   }
 }
 
-// The kernels of the batch driver: step(x, open) advances the lanes of x by one step (false:
-// a singular step); close(x) applies a merged last sub-flow before a record.
+// The kernels of the batch driver: step(x, open) advances the lanes of x, R state vectors
+// x[r][0..5] of lanes (R = registers: independent chains that overlap their latencies, each
+// sub-flow applied to all R before the next), by one step (false: a singular step);
+// close(x) applies a merged last sub-flow before a record.
 struct RationalSplitting {
+  static constexpr int registers = 4;  // chains of sub-flows: four overlap their latencies
   const Program& G;
-  template <class T>
-  CLEBSCH_INLINE bool step(T* x, bool open) const {
+  template <int R, class T>
+  CLEBSCH_INLINE bool step(T (&x)[R][6], bool open) const {
     if (G.n == 0) return true;  // no active piece: the identity
-    rational_flow(open ? G.first_open : G.first, x);
-    for (const SubFlow& f : G.body) rational_flow(f, x);
+    const SubFlow& f0 = open ? G.first_open : G.first;
+    for (int r = 0; r < R; ++r) rational_flow(f0, x[r]);
+    for (const SubFlow& f : G.body)
+      for (int r = 0; r < R; ++r) rational_flow(f, x[r]);
     return true;
   }
-  template <class T>
-  CLEBSCH_INLINE void close(T* x) const {
-    if (G.merge) rational_flow(G.last, x);
+  template <int R, class T>
+  CLEBSCH_INLINE void close(T (&x)[R][6]) const {
+    if (G.merge)
+      for (int r = 0; r < R; ++r) rational_flow(G.last, x[r]);
   }
 };
 
 struct KahanKernel {
+  static constexpr int registers = 1;  // the solve has many values live
   Kirchhoff K;
   double h;
-  template <class T>
-  CLEBSCH_INLINE bool step(T* x, bool) const {
-    return kahan_lanes(K, h, x);
+  template <int R, class T>
+  CLEBSCH_INLINE bool step(T (&x)[R][6], bool) const {
+    for (int r = 0; r < R; ++r)
+      if (!kahan_lanes(K, h, x[r])) return false;
+    return true;
   }
-  template <class T>
-  CLEBSCH_INLINE void close(T*) const {}
+  template <int R, class T>
+  CLEBSCH_INLINE void close(T (&)[R][6]) const {}
 };
 
-// The trajectories lo..hi of the batch in groups of width<T> lanes (a short last group
+// The trajectories lo..hi of the batch in groups of R width<T> lanes (a short last group
 // repeats its last trajectory in the spare lanes).
-template <class T, class Kernel>
+template <class T, int R, class Kernel>
 CLEBSCH_INLINE Failure soa_range(const Kernel& kernel, const double* x0, double* out, long batch,
                                  long lo, long hi, long steps, long every) {
-  constexpr int W = width<T>();
+  constexpr int V = width<T>(), W = R * V;
   for (long b = lo; b < hi; b += W) {
     const int nl = int(std::min<long>(W, hi - b));
-    T x[6];
+    T x[R][6];
     for (int l = 0; l < W; ++l) {
       const double* row = x0 + 6 * (b + std::min(l, nl - 1));
-      for (int i = 0; i < 6; ++i) set(x[i], l, row[i]);
+      for (int i = 0; i < 6; ++i) set(x[l / V][i], l % V, row[i]);
     }
     for (int l = 0; l < nl; ++l) std::copy(x0 + 6 * (b + l), x0 + 6 * (b + l) + 6, out + 6 * (b + l));
     bool open = false;
     for (long s = 1; s <= steps; ++s) {
-      if (!kernel.step(x, open)) return {1, s};
+      if (!kernel.template step<R>(x, open)) return {1, s};
       open = true;
       if (s % every == 0) {
-        kernel.close(x);
+        kernel.template close<R>(x);
         open = false;
         double* rec = out + 6 * ((s / every) * batch + b);
         for (int l = 0; l < nl; ++l)
-          for (int i = 0; i < 6; ++i) rec[6 * l + i] = get(x[i], l);
+          for (int i = 0; i < 6; ++i) rec[6 * l + i] = get(x[l / V][i], l % V);
       }
     }
   }
@@ -858,8 +862,8 @@ CLEBSCH_INLINE Failure soa_range(const Kernel& kernel, const double* x0, double*
 }
 
 // The instruction sets, chosen at run time: the portable build (SSE2 on x86_64, NEON on
-// aarch64) everywhere, AVX2 and AVX-512 where the CPU has them. The lanes are two registers
-// wide, so that two independent chains of sub-flows overlap.
+// aarch64) everywhere, AVX2 and AVX-512 where the CPU has them; a kernel's lanes are one or
+// two registers wide (Kernel::registers).
 enum Simd { PORTABLE = 0, AVX2 = 1, AVX512 = 2 };
 const char* const kSimdNames[] = {"portable", "avx2", "avx512"};
 
@@ -878,25 +882,25 @@ const int g_simd_available = g_simd;
 template <class Kernel>
 Failure range_scalar(const Kernel& k, const double* x0, double* out, long batch, long lo, long hi,
                      long steps, long every) {
-  return soa_range<double>(k, x0, out, batch, lo, hi, steps, every);
+  return soa_range<double, 1>(k, x0, out, batch, lo, hi, steps, every);
 }
 template <class Kernel>
 Failure range_portable(const Kernel& k, const double* x0, double* out, long batch, long lo,
                        long hi, long steps, long every) {
-  return soa_range<d4>(k, x0, out, batch, lo, hi, steps, every);
+  return soa_range<d2, Kernel::registers>(k, x0, out, batch, lo, hi, steps, every);
 }
 #if defined(__x86_64__) && defined(__GNUC__)
 template <class Kernel>
 __attribute__((target("avx2"))) Failure range_avx2(const Kernel& k, const double* x0, double* out,
                                                    long batch, long lo, long hi, long steps,
                                                    long every) {
-  return soa_range<d8>(k, x0, out, batch, lo, hi, steps, every);
+  return soa_range<d4, Kernel::registers>(k, x0, out, batch, lo, hi, steps, every);
 }
 template <class Kernel>
 __attribute__((target("avx512f"))) Failure range_avx512(const Kernel& k, const double* x0,
                                                         double* out, long batch, long lo, long hi,
                                                         long steps, long every) {
-  return soa_range<d16>(k, x0, out, batch, lo, hi, steps, every);
+  return soa_range<d8, Kernel::registers>(k, x0, out, batch, lo, hi, steps, every);
 }
 #endif
 
@@ -906,7 +910,8 @@ template <class Kernel>
 Failure soa_run(const Kernel& k, const double* x0, double* out, long batch, long steps, long every,
                 int threads) {
   const int simd = batch == 1 ? -1 : g_simd;
-  const long W = simd == AVX512 ? 16 : simd == AVX2 ? 8 : simd == PORTABLE ? 4 : 1;
+  const long W = (simd == AVX512 ? 8 : simd == AVX2 ? 4 : simd == PORTABLE ? 2 : 1) *
+                 (simd < 0 ? 1 : Kernel::registers);
   auto range = [&](long lo, long hi) -> Failure {
 #if defined(__x86_64__) && defined(__GNUC__)
     if (simd == AVX512) return range_avx512(k, x0, out, batch, lo, hi, steps, every);
