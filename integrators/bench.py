@@ -130,11 +130,12 @@ CROSSING = ("splitting4", "midpoint")
 
 
 def _crossover(T: float, matched: list) -> float | None:
-    """The span from which ``method`` has the smaller energy error than RK4 at equal wall
+    """The span from which a method has the smaller energy error than RK4 at equal wall
     time, from the points matched at span ``T``: RK4's error grows linearly in time while
     a structure-preserving method's stays bounded, and both costs grow linearly, so the
-    point of ratio ``e / e_rk4`` crosses at ``T * ratio``; the best point (least span)."""
-    return min((T * m["ratio"] for m in matched), default=None)
+    point of ratio ``e / e_rk4`` crosses at ``T * ratio``, and not before its first step
+    (midpoint's error is round-off from the start); the best point (least span)."""
+    return min((max(T * m["ratio"], m["h"]) for m in matched), default=None)
 
 
 def _targets(rows, T: float | None = None) -> dict:
