@@ -157,7 +157,7 @@ LONG_SPANS = {
           "p2-splitting": (0.2,)},
     1e7: {"splitting4": (0.4,), "rk4": (0.05, 0.02)},
 }
-LONG_SPANS_QUICK = {1e3: {"splitting4": (0.4, 0.2), "rk4": (0.1, 0.05, 0.02),
+LONG_SPANS_QUICK = {1e3: {"splitting4": (0.4, 0.2), "rk4": (0.2, 0.1, 0.05, 0.02),
                           "midpoint": (0.4, 0.2)}}
 
 

@@ -181,3 +181,10 @@ def test_drive_mode_runs_the_trig_free_and_the_exact_lift():
     for x, R, _ in out.values():
         assert rel(R[-1] @ x[-1, :3], X0[:3]) < 1e-13
     assert 0 < rel(out["splitting4"][0][-1], out["splitting4-trig"][0][-1]) < 1e-8
+
+
+def test_rational_rotations_refuse_pieces_that_are_not_lie_poisson():
+    pieces, seq = integrators._splitting(CL, SPECS["p2-splitting"])
+    blocks, ks, ws = integrators._native_sequence(pieces, seq)
+    with pytest.raises(ValueError, match="^blocks:"):
+        integrators._native.pieces_run(X0[None], blocks, ks, ws, 0.1, 1, 1, 1, True)

@@ -761,61 +761,97 @@ Program compile_program(const Pieces& P, double h, bool merge_steps) {
   return G;
 }
 
-// A sub-flow with the rotations of rational2 on a structure of arrays (T: one value or a
-// vector of lanes per state variable). The terms of a run of shears read no variable the run
-// writes (compile_stretch fuses only such runs), so they are added in place.
-template <class T>
-CLEBSCH_INLINE void rational_flow(const SubFlow& f, T* x) {
+// The kernels of the batch driver: step(x, open) advances the lanes of x, R state vectors
+// x[r][0..5] of lanes (R = registers: independent chains that overlap their latencies, each
+// sub-flow applied to all R before the next), by one step (false: a singular step; open:
+// the previous step left a sub-flow to merge); close(x) applies such a sub-flow before a
+// record.
+
+// The trig-free sub-flows of the Lie-Poisson pieces under P1: a rotation about axis a turns
+// (p_j, p_l) and (M_j, M_l) (j < l the other axes) by one rational2 rotation, evaluated as
+// polynomials in y = M_a^2 with the division last; a run of drifts adds M_d += g_d p_j p_l.
+// With every index a constant the state stays in registers: the step of one trajectory is
+// a chain of dependent sub-flows, and a load waiting for the store before it would
+// lengthen every link.
+struct LieOp {
+  int axis = -1;  // 0..2: a rotation about that axis; -1: drifts
+  double cu = 0, cv = 0, ru = 0, rd = 0, re0 = 0, re1 = 0, g[3] = {0, 0, 0};
+};
+
+// false when f is not one of these
+bool lie_op(const SubFlow& f, LieOp& op) {
+  op = LieOp{};
   if (f.kind == SubFlow::SHEARS) {
-    const size_t nt = f.terms.size();
-    for (size_t t = 0; t < nt;) {
-      const int d = f.terms[t].dst;
-      T sum = (f.terms[t].c * x[f.terms[t].a]) * x[f.terms[t].b];
-      for (++t; t < nt && f.terms[t].dst == d; ++t)
-        sum = sum + (f.terms[t].c * x[f.terms[t].a]) * x[f.terms[t].b];
-      x[d] = x[d] + sum;
+    for (const Term& t : f.terms) {
+      const int d = t.dst - 3;
+      if (d < 0 || d > 2 || t.a == t.b || t.a == d || t.b == d || t.a > 2 || t.b > 2)
+        return false;
+      op.g[d] += t.c;  // the drifts commute and are linear in t: their terms add up
     }
-    return;
+    return true;
   }
-  // x_i += (q/2 x_i + u U x_j) / den, x_j += (u V x_i + q/2 x_j) / den: the products wait
-  // for the division at the end only
-  const T xk = x[f.k], y = xk * xk, y2 = y * y;
-  T Dn, u, g;
-  for (int n = 0; n < f.nb; ++n) {
-    if (n == 0 || f.kind == SubFlow::GENERAL) {  // a rotation's blocks share q
-      g = 1.0 / ((1.0 + f.re[n][0] * y) + f.re[n][1] * y2);
-      Dn = f.rd[n] * y;
-      u = 1.0 + f.ru[n] * y;
-    }
-    const T U = f.cu[n] * xk, V = f.cv[n] * xk;
-    const T a = x[f.i[n]], b = x[f.j[n]];
-    x[f.i[n]] = a + (Dn * a + u * (U * b)) * g;
-    x[f.j[n]] = b + (u * (V * a) + Dn * b) * g;
+  const int a = f.k - 3, j = a == 0 ? 1 : 0, l = a == 2 ? 1 : 2;
+  if (f.kind != SubFlow::ROTATION || a < 0 || f.i[0] != j || f.j[0] != l || f.i[1] != j + 3 ||
+      f.j[1] != l + 3 || f.cu[0] != f.cu[1] || f.cv[0] != f.cv[1])
+    return false;
+  op = {a, f.cu[0], f.cv[0], f.ru[0], f.rd[0], f.re[0][0], f.re[0][1], {0, 0, 0}};
+  return true;
+}
+
+template <int A, class T>
+CLEBSCH_INLINE void lie_rotate(const LieOp& o, T (&x)[6]) {
+  constexpr int J = A == 0 ? 1 : 0, L = A == 2 ? 1 : 2;
+  const T xk = x[3 + A], y = xk * xk, y2 = y * y;
+  const T g = 1.0 / ((1.0 + o.re0 * y) + o.re1 * y2);
+  const T Dn = o.rd * y, u = 1.0 + o.ru * y, U = o.cu * xk, V = o.cv * xk;
+  const T a = x[J], b = x[L], c = x[3 + J], d = x[3 + L];
+  x[J] = a + (Dn * a + u * (U * b)) * g;
+  x[L] = b + (u * (V * a) + Dn * b) * g;
+  x[3 + J] = c + (Dn * c + u * (U * d)) * g;
+  x[3 + L] = d + (u * (V * c) + Dn * d) * g;
+}
+
+template <class T>
+CLEBSCH_INLINE void lie_flow(const LieOp& o, T (&x)[6]) {
+  switch (o.axis) {
+    case 0: lie_rotate<0>(o, x); break;
+    case 1: lie_rotate<1>(o, x); break;
+    case 2: lie_rotate<2>(o, x); break;
+    default:
+      x[3] = x[3] + o.g[0] * (x[1] * x[2]);
+      x[4] = x[4] + o.g[1] * (x[0] * x[2]);
+      x[5] = x[5] + o.g[2] * (x[0] * x[1]);
   }
 }
 
-// The kernels of the batch driver: step(x, open) advances the lanes of x, R state vectors
-// x[r][0..5] of lanes (R = registers: independent chains that overlap their latencies, each
-// sub-flow applied to all R before the next), by one step (false: a singular step);
-// close(x) applies a merged last sub-flow before a record.
-struct RationalSplitting {
-  static constexpr int registers = 4;  // chains of sub-flows: four overlap their latencies
-  const Program& G;
+struct LieRationalSplitting {
+  static constexpr int registers = 4;  // four chains of sub-flows overlap their latencies
+  std::vector<LieOp> ops;  // one step (no merging across steps: rational flows)
   template <int R, class T>
-  CLEBSCH_INLINE bool step(T (&x)[R][6], bool open) const {
-    if (G.n == 0) return true;  // no active piece: the identity
-    const SubFlow& f0 = open ? G.first_open : G.first;
-    for (int r = 0; r < R; ++r) rational_flow(f0, x[r]);
-    for (const SubFlow& f : G.body)
-      for (int r = 0; r < R; ++r) rational_flow(f, x[r]);
+  CLEBSCH_INLINE bool step(T (&x)[R][6], bool) const {
+    for (const LieOp& o : ops)
+      for (int r = 0; r < R; ++r) lie_flow(o, x[r]);
     return true;
   }
   template <int R, class T>
-  CLEBSCH_INLINE void close(T (&x)[R][6]) const {
-    if (G.merge)
-      for (int r = 0; r < R; ++r) rational_flow(G.last, x[r]);
-  }
+  CLEBSCH_INLINE void close(T (&)[R][6]) const {}
 };
+
+// The Lie-Poisson kernel of a program, when every sub-flow is one of its ops.
+bool lie_program(const Program& G, LieRationalSplitting& out) {
+  if (G.merge) return false;
+  out.ops.clear();
+  LieOp op;
+  if (G.n) {
+    if (!lie_op(G.first, op)) return false;
+    out.ops.push_back(op);
+  }
+  for (const SubFlow& f : G.body) {
+    if (!lie_op(f, op)) return false;
+    out.ops.push_back(op);
+  }
+  return true;
+}
 
 struct KahanKernel {
   static constexpr int registers = 1;  // the solve has many values live
@@ -1012,9 +1048,13 @@ Array pieces_run(const Array& x0, const Array& blocks, const py::array_t<int>& s
   const double* in = x0.data();
   double* o = out.mutable_data();
   const Program G = compile_program(P, h, !rational);
+  LieRationalSplitting lie;
+  if (rational && !lie_program(G, lie))
+    throw std::invalid_argument("blocks: the rational rotations are for the Lie-Poisson "
+                                "pieces under P1");
   py::gil_scoped_release release;
   if (rational) {
-    soa_run(RationalSplitting{G}, in, o, batch, steps, every, threads);
+    soa_run(lie, in, o, batch, steps, every, threads);
     return out;
   }
   run_batch(in, o, batch, steps, every, threads, [&](Lanes& x, int nl, bool open) {
