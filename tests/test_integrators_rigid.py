@@ -72,7 +72,7 @@ def test_total_energy_has_no_drift_under_forces(method):
 
 
 @pytest.mark.parametrize("forces", [(), FORCES])
-@pytest.mark.parametrize("method", ["splitting", "splitting4", "splitting4-trig"])
+@pytest.mark.parametrize("method", ["splitting", "splitting4", "splitting-trig"])
 def test_native_lift_matches_reference(method, forces):
     for steps, tol in ((1, 1e-13), (1000, 1e-10)):
         nat = integrate_rigid(BODY, X0, R0, r0, 0.01, steps, method, 250 if steps > 1 else 1,
