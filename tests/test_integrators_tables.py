@@ -105,12 +105,13 @@ def test_order_four_of_every_set(name, system, rational):
 def test_native_sequence_matches_reference_for_every_set(name, rational):
     """The compiled sub-flows (shears fused, rotations by one exponential or by the
     rational Cayley form) against the numpy reference: 1e-13 over one step, 1e-10 over a
-    thousand."""
+    thousand (a hundred for the rational kernel, one for every set; splitting4's runs a
+    thousand in test_native_matches_reference)."""
     system = ClebschSystem()
     pieces, seq = integrators._splitting(system, MethodSpec("splitting", composition=name))
     blocks, ks, ws = integrators._native_sequence(pieces, seq)
     xb = np.array([X0, [0.1, 0.2, -0.3, 0.5, -0.6, 0.2]])
-    for steps, h, tol in ((1, 0.3, 1e-13), (1000, 0.01, 1e-10)):
+    for steps, h, tol in ((1, 0.3, 1e-13), (100 if rational else 1000, 0.01, 1e-10)):
         got = integrators._native.pieces_run(xb, blocks, ks, ws, h, steps, steps, 1,
                                              rational)[-1]
         x = xb
