@@ -425,7 +425,6 @@ struct Pieces {
   bool shared_q[6];  // both blocks have the same u v: one exponential serves both
   std::vector<int> seq_k;
   std::vector<double> seq_w;
-  bool rational = false;  // the rotations by rational2 instead of exp2
 };
 
 // exp([[0, U], [V, 0]]) = I + D I + S [[0, U], [V, 0]] with q = U V:
@@ -465,14 +464,8 @@ inline void exp2(double q, double& D, double& S) {
 // i.e. x += D x + S N x with D = (q/2) / den, S = u / den, den = u^2 - q/4 > 0 (the Cayley
 // transform (I - tau J)^-1 (I + tau J) of the unit generator J = N / theta): an exact
 // rotation in exact arithmetic for every step, D to full relative accuracy; a shear (q = 0)
-// is exact.
-template <class T>
-CLEBSCH_INLINE void rational2(const T& q, T& D, T& S) {
-  const T u = 1.0 + q * (1.0 / 12.0);
-  const T g = 1.0 / (u * u - 0.25 * q);
-  D = (0.5 * q) * g;
-  S = u * g;
-}
+// is exact. (integrators.reference.rational2; here evaluated in lie_rotate and
+// rational_applied as polynomials in x_k^2.)
 
 // the exact flow of piece k for time t; the 2x2 maps applied (for the SE(3) lift)
 struct Applied {
@@ -486,12 +479,7 @@ inline int piece_flow(const Pieces& P, int k, double t, double* x, Applied* out)
   int n = 0;
   for (const Block& b : P.blocks[k]) {
     const double U = b.u * s, V = b.v * s, q = U * V;
-    if (!(n > 0 && P.shared_q[k] && q == q_prev)) {
-      if (P.rational)
-        rational2(q, D, S);
-      else
-        exp2(q, D, S);
-    }
+    if (!(n > 0 && P.shared_q[k] && q == q_prev)) exp2(q, D, S);
     q_prev = q;
     const double xi = x[b.i], xj = x[b.j], US = U * S, VS = V * S;
     x[b.i] = xi + (D * xi + US * xj);
@@ -609,7 +597,7 @@ struct SubFlow {
   // a rotation: q = cq x_k^2, and below |q| = 2^-12 the short series of exp2 with the
   // powers of cq folded in (one product less on the chain through x_k)
   double cq = 0.0, ylim = -1.0, dD[4] = {0, 0, 0, 0}, dS[3] = {0, 0, 0};
-  // rational2 of block n in y = x_k^2 (q = U V = cq y, cq = cu cv): u = 1 + ru y,
+  // the rational rotation of block n in y = x_k^2 (q = U V = cq y, cq = cu cv): u = 1 + ru y,
   // q/2 = rd y, den = u^2 - q/4 = (1 + re0 y) + re1 y^2, so that its division starts early
   double ru[2] = {0, 0}, rd[2] = {0, 0}, re[2][2] = {{0, 0}, {0, 0}};
 };
@@ -768,7 +756,7 @@ Program compile_program(const Pieces& P, double h, bool merge_steps) {
 // record.
 
 // The trig-free sub-flows of the Lie-Poisson pieces under P1: a rotation about axis a turns
-// (p_j, p_l) and (M_j, M_l) (j < l the other axes) by one rational2 rotation, evaluated as
+// (p_j, p_l) and (M_j, M_l) (j < l the other axes) by one rational rotation, evaluated as
 // polynomials in y = M_a^2 with the division last; a run of drifts adds M_d += g_d p_j p_l.
 // With every index a constant the state stays in registers: the step of one trajectory is
 // a chain of dependent sub-flows, and a load waiting for the store before it would
@@ -1036,7 +1024,7 @@ Array kirchhoff_run(int method, const Array& x0, const Array& coeffs, double h, 
   return field_run(G, method, x0, h, steps, every, threads);
 }
 
-// rational: the trig-free sub-flows of rational2, in SIMD lanes over the batch
+// rational: the trig-free sub-flows, in SIMD lanes over the batch
 Array pieces_run(const Array& x0, const Array& blocks, const py::array_t<int>& seq_k,
                  const Array& seq_w, double h, long steps, long every, int threads, bool rational) {
   check_state(x0);
@@ -1068,6 +1056,26 @@ Array pieces_run(const Array& x0, const Array& blocks, const py::array_t<int>& s
   return out;
 }
 
+// The trig-free sub-flow of a compiled flow on one state, for the SE(3) lift: in the
+// polynomial form of lie_rotate (the division starts early), the 2x2 maps applied.
+inline int rational_applied(const SubFlow& f, double* x, Applied* out) {
+  const double xk = x[f.k], y = xk * xk, y2 = y * y;
+  double D = 0.0, S = 1.0;  // a shear's (q = 0)
+  for (int n = 0; n < f.nb; ++n) {
+    if (f.kind != SubFlow::SHEARS && (n == 0 || f.kind == SubFlow::GENERAL)) {
+      const double g = 1.0 / ((1.0 + f.re[n][0] * y) + f.re[n][1] * y2);
+      D = (f.rd[n] * y) * g;
+      S = (1.0 + f.ru[n] * y) * g;
+    }
+    const double US = (f.cu[n] * xk) * S, VS = (f.cv[n] * xk) * S;
+    const double xi = x[f.i[n]], xj = x[f.j[n]];
+    x[f.i[n]] = xi + (D * xi + US * xj);
+    x[f.j[n]] = xj + (VS * xi + D * xj);
+    out[n] = {f.i[n], f.j[n], D, US, VS};
+  }
+  return f.nb;
+}
+
 // The kick of the constant world forces for time t: F_body = R^T F_world adds to p, and
 // its moment point x F_body to M (force by force, as integrators._kick).
 inline void kick(double* x, const double* R, const double* F, long nf, double t) {
@@ -1095,8 +1103,11 @@ py::tuple rigid_run(const Array& x0, const Array& R0, const Array& r0, const Arr
     throw std::invalid_argument("x0, R0, r0: expected sizes 6, 9, 3");
   if (forces.ndim() != 2 || forces.shape(1) != 6)
     throw std::invalid_argument("forces: expected shape (n, 6)");
-  Pieces P = make_pieces(blocks, seq_k, seq_w);
-  P.rational = rational;
+  const Pieces P = make_pieces(blocks, seq_k, seq_w);
+  std::vector<SubFlow> flows(P.seq_k.size());  // compiled for h: the rational sub-flows
+  if (rational)
+    for (size_t n = 0; n < flows.size(); ++n)
+      if (P.seq_k[n] >= 0) flows[n] = compile_flow(P, P.seq_k[n], P.seq_w[n] * h);
   const long nrec = 1 + steps / every, nf = forces.shape(0);
   Array xs({nrec, 6L}), Rs({nrec, 3L, 3L}), rs({nrec, 3L});
   double x[6], R[9], r[3];
@@ -1122,7 +1133,7 @@ py::tuple rigid_run(const Array& x0, const Array& R0, const Array& r0, const Arr
           continue;
         }
         const double pk = x[k];
-        const int na = piece_flow(P, k, t, x, ap);
+        const int na = rational ? rational_applied(flows[n], x, ap) : piece_flow(P, k, t, x, ap);
         if (k >= 3) {
           for (int a = 0; a < na; ++a) {
             if (ap[a].i < 3) continue;  // the block acting on M: apply it to each row of R
