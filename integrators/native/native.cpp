@@ -886,8 +886,8 @@ CLEBSCH_INLINE Failure soa_range(const Kernel& kernel, const double* x0, double*
 }
 
 // The instruction sets, chosen at run time: the portable build (SSE2 on x86_64, NEON on
-// aarch64) everywhere, AVX2 and AVX-512 where the CPU has them; a kernel's lanes are one or
-// two registers wide (Kernel::registers).
+// aarch64) everywhere, AVX2 and AVX-512 where the CPU has them; a kernel's lanes fill
+// Kernel::registers vector registers (interleaved chains).
 enum Simd { PORTABLE = 0, AVX2 = 1, AVX512 = 2 };
 const char* const kSimdNames[] = {"portable", "avx2", "avx512"};
 
