@@ -115,26 +115,42 @@ def exp2(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return C, S
 
 
-def piece_flow(piece: Piece, x: np.ndarray, t: float) -> np.ndarray:
-    """``x(t) = exp(t c x_k L_k) x`` (``x_k`` is fixed), block by block."""
+def rational2(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The trig-free ``(C, S)`` of :func:`exp2` for ``q = U V = -theta^2 <= 0``: the
+    rotation by ``theta'`` whose half-angle tangent is the Pade approximant
+    ``x / (1 - x^2/3)`` of ``tan(x)``, ``x = theta/2`` (it misses by ``x^5/45``:
+    ``theta' = theta - theta^5/720 + O(theta^7)``). With ``u = 1 - x^2/3 = 1 + q/12`` and
+    ``den = u^2 + x^2 = u^2 - q/4 > 0``: ``C = 1 + (q/2)/den``, ``S = u/den``, and
+    ``C^2 - q S^2 = 1`` exactly: the block is an exact rotation for every step. A piece's
+    sub-flow with it is the exact flow of ``G(x_k)`` with ``G'(x_k) = theta'(t c x_k)/t``
+    (docs/steppers.md)."""
+    q = np.asarray(q, float)
+    u = 1.0 + q * (1.0 / 12.0)
+    g = 1.0 / (u * u - 0.25 * q)
+    return 1.0 + (0.5 * q) * g, u * g
+
+
+def piece_flow(piece: Piece, x: np.ndarray, t: float, rational: bool = False) -> np.ndarray:
+    """``x(t) = exp(t c x_k L_k) x`` (``x_k`` is fixed), block by block; ``rational``: the
+    rotations of :func:`rational2`."""
     x = np.array(x, dtype=float)
     s = (t * piece.c) * x[..., piece.k]
     for i, j, u, v in piece.blocks:
         U, V = u * s, v * s
-        C, S = exp2(U * V)
+        C, S = (rational2 if rational else exp2)(U * V)
         xi, xj = x[..., i].copy(), x[..., j].copy()
         x[..., i] = C * xi + U * S * xj
         x[..., j] = V * S * xi + C * xj
     return x
 
 
-def piece_matrix(piece: Piece, xk: float, t: float) -> np.ndarray:
+def piece_matrix(piece: Piece, xk: float, t: float, rational: bool = False) -> np.ndarray:
     """The 6x6 matrix ``exp(t c x_k L_k)`` of one trajectory, block by block."""
     E = np.eye(6)
     s = t * piece.c * xk
     for i, j, u, v in piece.blocks:
         U, V = u * s, v * s
-        C, S = exp2(np.float64(U * V))
+        C, S = (rational2 if rational else exp2)(np.float64(U * V))
         E[i, i], E[i, j], E[j, i], E[j, j] = C, U * S, V * S, C
     return E
 
@@ -146,9 +162,10 @@ def piece_flow_expm(piece: Piece, x: np.ndarray, t: float) -> np.ndarray:
     return (scipy.linalg.expm(gen) @ x[..., None])[..., 0]
 
 
-def sequence_step(pieces: Sequence[Piece], seq, x: np.ndarray, h: float) -> np.ndarray:
+def sequence_step(pieces: Sequence[Piece], seq, x: np.ndarray, h: float,
+                  rational: bool = False) -> np.ndarray:
     for k, w in seq:
-        x = piece_flow(pieces[k], x, w * h)
+        x = piece_flow(pieces[k], x, w * h, rational)
     return x
 
 

@@ -19,6 +19,7 @@
 #include <stdexcept>
 #include <string>
 #include <thread>
+#include <type_traits>
 #include <vector>
 
 namespace py = pybind11;
@@ -28,16 +29,18 @@ namespace {
 
 constexpr double kNearSingular = 1e-12;  // same threshold as integrators.reference
 constexpr double kRound = 2.220446049250313e-16;
+constexpr double kStructured = 1e-3;  // the structured Kirchhoff solve's condition limit
 
 struct Kirchhoff {
   double A[3], B[3], sign;
 };
 
-inline void field(const Kirchhoff& K, const double* x, double* f) {
-  const double* p = x;
-  const double* M = x + 3;
-  const double w0 = K.A[0] * M[0], w1 = K.A[1] * M[1], w2 = K.A[2] * M[2];
-  const double v0 = K.B[0] * p[0], v1 = K.B[1] * p[1], v2 = K.B[2] * p[2];
+template <class T>
+__attribute__((always_inline)) inline void field(const Kirchhoff& K, const T* x, T* f) {
+  const T* p = x;
+  const T* M = x + 3;
+  const T w0 = K.A[0] * M[0], w1 = K.A[1] * M[1], w2 = K.A[2] * M[2];
+  const T v0 = K.B[0] * p[0], v1 = K.B[1] * p[1], v2 = K.B[2] * p[2];
   const double s = K.sign;
   f[0] = s * (p[1] * w2 - p[2] * w1);
   f[1] = s * (p[2] * w0 - p[0] * w2);
@@ -165,22 +168,207 @@ inline bool solve6(double A[6][6], double* b) {
   return true;
 }
 
-enum Method { KAHAN = 0, MIDPOINT = 1, RK4 = 2 };
+// -- lanes: one code for a scalar and for SIMD vectors of trajectories ----------------------
+//
+// The kernels below are templates over T: double (one trajectory) or a GCC/Clang vector of
+// doubles (one trajectory per lane, structure of arrays). Every lane does the same IEEE
+// operations in the same order as the scalar code, and the module is built without FMA
+// contraction (-ffp-contract=off), so a batch, a single trajectory and every instruction
+// set (the portable build, AVX2, AVX-512, NEON) give the same numbers bit for bit.
+
+#define CLEBSCH_INLINE __attribute__((always_inline)) inline
+
+typedef double d2 __attribute__((vector_size(16)));
+typedef double d4 __attribute__((vector_size(32)));
+typedef double d8 __attribute__((vector_size(64)));
+
+template <class T>
+constexpr int width() {
+  return int(sizeof(T) / sizeof(double));
+}
+
+CLEBSCH_INLINE double get(double v, int) { return v; }
+CLEBSCH_INLINE void set(double& v, int, double a) { v = a; }
+template <class T>
+CLEBSCH_INLINE double get(const T& v, int l) {
+  return v[l];
+}
+template <class T>
+CLEBSCH_INLINE void set(T& v, int l, double a) {
+  v[l] = a;
+}
+
+CLEBSCH_INLINE bool all_positive(double v) { return v > 0.0; }
+template <class T>
+CLEBSCH_INLINE bool all_positive(const T& v) {
+  for (int l = 0; l < width<T>(); ++l)
+    if (!(v[l] > 0.0)) return false;  // NaN fails too
+  return true;
+}
+
+template <class T>
+CLEBSCH_INLINE T absolute(const T& v) {
+  return v < T{} ? -v : v;
+}
+template <class T>
+CLEBSCH_INLINE T larger(const T& a, const T& b) {
+  return a < b ? b : a;
+}
+
+// -- the structured solve of I - eps DF(x) for a Kirchhoff field -------------------------
+//
+// With e = sign eps, w = A M, v = B p, a = e w, the matrix is [[P, Q], [R, S]] with
+//   P = I + [a]x,  Q = -e [p]x A,  R = [[0, b0 p2, b0 p1], [b1 p2, 0, b1 p0], [b2 p1, b2 p0, 0]],
+//   S = [[1, c0 M2, c0 M1], [c1 M2, 1, c1 M0], [c2 M1, c2 M0, 1]],
+// b = e (B1 - B2, B2 - B0, B0 - B1), c = e (A1 - A2, A2 - A0, A0 - A1). P is a rotation
+// generator plus I: (1 + |a|^2) P^-1 u = u - a x u + (a.u) a, no pivoting. The first row
+// gives y = (y0 + G A z) / n with n = 1 + |a|^2, y0 = n P^-1 b_p and
+// G = e n P^-1 [p]x = e ([p]x + (a.p) I - p a^T + a (a x p)^T); the second row then the
+// 3x3 system (n S + R G A) z = n b_M - R y0, solved by its adjugate. No division before
+// the 3x3 determinant's. Without pivoting this is accurate while the 3x3 system is well
+// conditioned; returns a positive number when its reciprocal condition number is above
+// kStructured (every step of a moderate h), else zero, a negative number or NaN: then the
+// pivoted elimination takes over (and refuses a singular matrix).
+template <class T>
+CLEBSCH_INLINE T kirchhoff_solve(const Kirchhoff& K, double eps, const T* x, T* rhs) {
+  const double e = K.sign * eps;
+  const T p0 = x[0], p1 = x[1], p2 = x[2], M0 = x[3], M1 = x[4], M2 = x[5];
+  const T a0 = (e * K.A[0]) * M0, a1 = (e * K.A[1]) * M1, a2 = (e * K.A[2]) * M2;
+  const T n = 1.0 + ((a0 * a0 + a1 * a1) + a2 * a2);
+  const T ap = (a0 * p0 + a1 * p1) + a2 * p2;
+  const T c0 = a1 * p2 - a2 * p1, c1 = a2 * p0 - a0 * p2, c2 = a0 * p1 - a1 * p0;
+  const T G00 = e * ((ap - p0 * a0) + a0 * c0), G01 = e * ((-p2 - p0 * a1) + a0 * c1),
+          G02 = e * ((p1 - p0 * a2) + a0 * c2);
+  const T G10 = e * ((p2 - p1 * a0) + a1 * c0), G11 = e * ((ap - p1 * a1) + a1 * c1),
+          G12 = e * ((-p0 - p1 * a2) + a1 * c2);
+  const T G20 = e * ((-p1 - p2 * a0) + a2 * c0), G21 = e * ((p0 - p2 * a1) + a2 * c1),
+          G22 = e * ((ap - p2 * a2) + a2 * c2);
+  const double b0 = e * (K.B[1] - K.B[2]), b1 = e * (K.B[2] - K.B[0]), b2 = e * (K.B[0] - K.B[1]);
+  const double s0 = e * (K.A[1] - K.A[2]), s1 = e * (K.A[2] - K.A[0]), s2 = e * (K.A[0] - K.A[1]);
+  const T R01 = b0 * p2, R02 = b0 * p1, R10 = b1 * p2, R12 = b1 * p0, R20 = b2 * p1, R21 = b2 * p0;
+  // n S + (R G) A
+  const double A0 = K.A[0], A1 = K.A[1], A2 = K.A[2];
+  const T T00 = n + (R01 * G10 + R02 * G20) * A0;
+  const T T01 = n * (s0 * M2) + (R01 * G11 + R02 * G21) * A1;
+  const T T02 = n * (s0 * M1) + (R01 * G12 + R02 * G22) * A2;
+  const T T10 = n * (s1 * M2) + (R10 * G00 + R12 * G20) * A0;
+  const T T11 = n + (R10 * G01 + R12 * G21) * A1;
+  const T T12 = n * (s1 * M0) + (R10 * G02 + R12 * G22) * A2;
+  const T T20 = n * (s2 * M1) + (R20 * G00 + R21 * G10) * A0;
+  const T T21 = n * (s2 * M0) + (R20 * G01 + R21 * G11) * A1;
+  const T T22 = n + (R20 * G02 + R21 * G12) * A2;
+  // y0 = b_p - a x b_p + (a.b_p) a, and the right-hand side n b_M - R y0
+  const T u0 = rhs[0], u1 = rhs[1], u2 = rhs[2];
+  const T au = (a0 * u0 + a1 * u1) + a2 * u2;
+  const T y0 = (u0 - (a1 * u2 - a2 * u1)) + au * a0;
+  const T y1 = (u1 - (a2 * u0 - a0 * u2)) + au * a1;
+  const T y2 = (u2 - (a0 * u1 - a1 * u0)) + au * a2;
+  const T r0 = n * rhs[3] - (R01 * y1 + R02 * y2);
+  const T r1 = n * rhs[4] - (R10 * y0 + R12 * y2);
+  const T r2 = n * rhs[5] - (R20 * y0 + R21 * y1);
+  // the adjugate
+  const T C00 = T11 * T22 - T12 * T21, C01 = T12 * T20 - T10 * T22, C02 = T10 * T21 - T11 * T20;
+  const T C10 = T02 * T21 - T01 * T22, C11 = T00 * T22 - T02 * T20, C12 = T01 * T20 - T00 * T21;
+  const T C20 = T01 * T12 - T02 * T11, C21 = T02 * T10 - T00 * T12, C22 = T00 * T11 - T01 * T10;
+  const T det = (T00 * C00 + T01 * C01) + T02 * C02;
+  const T id = 1.0 / det, in = 1.0 / n;
+  const T z0 = ((C00 * r0 + C10 * r1) + C20 * r2) * id;
+  const T z1 = ((C01 * r0 + C11 * r1) + C21 * r2) * id;
+  const T z2 = ((C02 * r0 + C12 * r1) + C22 * r2) * id;
+  const T q0 = A0 * z0, q1 = A1 * z1, q2 = A2 * z2;
+  rhs[0] = (y0 + ((G00 * q0 + G01 * q1) + G02 * q2)) * in;
+  rhs[1] = (y1 + ((G10 * q0 + G11 * q1) + G12 * q2)) * in;
+  rhs[2] = (y2 + ((G20 * q0 + G21 * q1) + G22 * q2)) * in;
+  rhs[3] = z0;
+  rhs[4] = z1;
+  rhs[5] = z2;
+  // the reciprocal condition |det| / (|T| |adj T|) in the infinity norm, against kNearSingular
+  const T norm_T = larger(larger((absolute(T00) + absolute(T01)) + absolute(T02),
+                                 (absolute(T10) + absolute(T11)) + absolute(T12)),
+                          (absolute(T20) + absolute(T21)) + absolute(T22));
+  const T norm_adj = larger(larger((absolute(C00) + absolute(C10)) + absolute(C20),
+                                   (absolute(C01) + absolute(C11)) + absolute(C21)),
+                            (absolute(C02) + absolute(C12)) + absolute(C22));
+  return absolute(det) - kStructured * (norm_T * norm_adj);
+}
+
+template <class Field>
+inline bool gauss_solve(const Field& K, double eps, const double* x, double* b);
+
+// (I - eps DF(x)) d = b in place for every lane: the structured solve, and the pivoted
+// elimination for a lane whose 3x3 system is ill conditioned. False when singular.
+template <class T>
+CLEBSCH_INLINE bool implicit_lanes(const Kirchhoff& K, double eps, const T* x, T* b) {
+  T d[6] = {b[0], b[1], b[2], b[3], b[4], b[5]};
+  const T ok = kirchhoff_solve(K, eps, x, d);
+  if (!all_positive(ok)) {
+    for (int l = 0; l < width<T>(); ++l) {
+      if (get(ok, l) > 0.0) continue;
+      double xl[6], dl[6];
+      for (int i = 0; i < 6; ++i) {
+        xl[i] = get(x[i], l);
+        dl[i] = get(b[i], l);
+      }
+      if (!gauss_solve(K, eps, xl, dl)) return false;
+      for (int i = 0; i < 6; ++i) set(d[i], l, dl[i]);
+    }
+  }
+  for (int i = 0; i < 6; ++i) b[i] = d[i];
+  return true;
+}
+
+// Kahan's map of a Kirchhoff field, x' = (I - h/2 DF(x))^-1 x, as the increment
+// x' - x = (I - h/2 DF(x))^-1 h F(x) (DF(x) x = 2 F(x) for a quadratic field): an
+// equilibrium stays exactly, and the round-off is relative to the increment. False when
+// singular.
+template <class T>
+CLEBSCH_INLINE bool kahan_lanes(const Kirchhoff& K, double h, T* x) {
+  T d[6];
+  field(K, x, d);
+  for (int i = 0; i < 6; ++i) d[i] = h * d[i];
+  if (!implicit_lanes(K, 0.5 * h, x, d)) return false;
+  for (int i = 0; i < 6; ++i) x[i] = x[i] + d[i];
+  return true;
+}
+
+enum Method { KAHAN = 0, MIDPOINT = 1, RK4 = 2, KAHAN_GAUSS = 3 };
+
+// (I - eps DF(x)) y = b in place: the generic 6x6 elimination with partial pivoting (the
+// comparison loop of the benchmark; a general energy), or the structured solve of a
+// Kirchhoff field. False when the matrix is singular or nearly so.
+template <class Field>
+inline bool gauss_solve(const Field& K, double eps, const double* x, double* b) {
+  double J[6][6];
+  jacobian(K, x, J);
+  for (int i = 0; i < 6; ++i) {
+    for (int j = 0; j < 6; ++j) J[i][j] = -eps * J[i][j];
+    J[i][i] += 1.0;
+  }
+  return solve6(J, b);
+}
+inline bool implicit_solve(const General& G, double eps, const double* x, double* b) {
+  return gauss_solve(G, eps, x, b);
+}
+inline bool implicit_solve(const Kirchhoff& K, double eps, const double* x, double* b) {
+  return implicit_lanes(K, eps, x, b);
+}
+inline bool kahan_step(const Kirchhoff& K, double h, double* x) { return kahan_lanes(K, h, x); }
+inline bool kahan_step(const General& G, double h, double* x) {
+  double y[6];
+  std::copy(x, x + 6, y);
+  if (!gauss_solve(G, 0.5 * h, x, y)) return false;
+  std::copy(y, y + 6, x);
+  return true;
+}
 
 // one step in place (Field: Kirchhoff or General); returns 0 on success, 1 singular matrix, 2 Newton failure
 template <class Field>
 inline int kirchhoff_step(const Field& K, int method, double h, double* x) {
-  double J[6][6];
-  if (method == KAHAN) {
-    const double eps = 0.5 * h;
-    jacobian(K, x, J);
-    for (int i = 0; i < 6; ++i) {
-      for (int j = 0; j < 6; ++j) J[i][j] = -eps * J[i][j];
-      J[i][i] += 1.0;
-    }
+  if (method == KAHAN || method == KAHAN_GAUSS) {
     double y[6];
     std::copy(x, x + 6, y);
-    if (!solve6(J, y)) return 1;
+    if (method == KAHAN) return kahan_step(K, h, x) ? 0 : 1;
+    if (!gauss_solve(K, 0.5 * h, x, y)) return 1;
     std::copy(y, y + 6, x);
     return 0;
   }
@@ -207,12 +395,7 @@ inline int kirchhoff_step(const Field& K, int method, double h, double* x) {
     for (int i = 0; i < 6; ++i) m[i] = 0.5 * (x[i] + y[i]);
     field(K, m, f);
     for (int i = 0; i < 6; ++i) g[i] = y[i] - x[i] - h * f[i];
-    jacobian(K, m, J);
-    for (int i = 0; i < 6; ++i) {
-      for (int j = 0; j < 6; ++j) J[i][j] = -0.5 * h * J[i][j];
-      J[i][i] += 1.0;
-    }
-    if (!solve6(J, g)) return 1;
+    if (!implicit_solve(K, 0.5 * h, m, g)) return 1;
     double dmax = 0.0, ymax = 0.0;
     for (int i = 0; i < 6; ++i) {
       y[i] -= g[i];
@@ -273,6 +456,16 @@ inline void exp2(double q, double& D, double& S) {
     S = 2.0 * sh * std::sqrt(1.0 + sh * sh) / r;
   }
 }
+
+// The trig-free sub-flow: for q = U V = -theta^2 <= 0, N = [[0, U], [V, 0]], the rotation
+// exp(N) by theta is replaced by the rotation whose half-angle tangent is the Pade
+// approximant tau = x / (1 - x^2/3) of tan(x), x = theta/2 (tan(x) - tau = x^5/45 + ...):
+// cos = (u^2 - x^2) / (u^2 + x^2), sin = 2 x u / (u^2 + x^2) with u = 1 - x^2/3 = 1 + q/12,
+// i.e. x += D x + S N x with D = (q/2) / den, S = u / den, den = u^2 - q/4 > 0 (the Cayley
+// transform (I - tau J)^-1 (I + tau J) of the unit generator J = N / theta): an exact
+// rotation in exact arithmetic for every step, D to full relative accuracy; a shear (q = 0)
+// is exact. (integrators.reference.rational2; here evaluated in lie_rotate and
+// rational_applied as polynomials in x_k^2.)
 
 // the exact flow of piece k for time t; the 2x2 maps applied (for the SE(3) lift)
 struct Applied {
@@ -404,6 +597,9 @@ struct SubFlow {
   // a rotation: q = cq x_k^2, and below |q| = 2^-12 the short series of exp2 with the
   // powers of cq folded in (one product less on the chain through x_k)
   double cq = 0.0, ylim = -1.0, dD[4] = {0, 0, 0, 0}, dS[3] = {0, 0, 0};
+  // the rational rotation of block n in y = x_k^2 (q = U V = cq y, cq = cu cv): u = 1 + ru y,
+  // q/2 = rd y, den = u^2 - q/4 = (1 + re0 y) + re1 y^2, so that its division starts early
+  double ru[2] = {0, 0}, rd[2] = {0, 0}, re[2][2] = {{0, 0}, {0, 0}};
 };
 
 SubFlow compile_flow(const Pieces& P, int k, double t) {
@@ -426,6 +622,13 @@ SubFlow compile_flow(const Pieces& P, int k, double t) {
   if (!shear) {
     f.kind = (f.nb == 2 && P.shared_q[k]) ? SubFlow::ROTATION : SubFlow::GENERAL;
     f.terms.clear();
+  }
+  for (int n = 0; n < f.nb; ++n) {
+    const double cq = f.cu[n] * f.cv[n];
+    f.ru[n] = cq / 12.0;
+    f.rd[n] = 0.5 * cq;
+    f.re[n][0] = -cq / 12.0;
+    f.re[n][1] = (cq * cq) / 144.0;
   }
   std::stable_sort(f.terms.begin(), f.terms.end(),
                    [](const Term& p, const Term& q) { return p.dst < q.dst; });
@@ -516,6 +719,247 @@ inline void sub_flow_lanes(const SubFlow& f, Lanes& x, int nl) {
   }
 }
 
+// -- batches as structure of arrays: SIMD lanes over trajectories ---------------------------
+
+// One step of a splitting compiled for a fixed h: the first sub-flow (alone, or merged with
+// the last of the previous step when no record came between), the rest, and the last
+// sub-flow that closes a step before a record when it is merged. Only exact flows merge: two
+// rational rotations by theta and theta' are not the one by theta + theta', and the numbers
+// must not depend on record_every.
+struct Program {
+  size_t n = 0;
+  bool merge = false;
+  SubFlow first, first_open, last;
+  std::vector<SubFlow> body;
+};
+
+Program compile_program(const Pieces& P, double h, bool merge_steps) {
+  Program G;
+  G.n = P.seq_k.size();
+  // the last piece of a symmetric step is its first: between two steps with no record in
+  // between, the two sub-flows of that piece are merged into one
+  G.merge = merge_steps && G.n >= 2 && P.seq_k[0] == P.seq_k[G.n - 1];
+  G.body = compile_stretch(P, 1, G.merge ? G.n - 1 : G.n, h);
+  if (G.n) {
+    G.first = compile_flow(P, P.seq_k[0], P.seq_w[0] * h);
+    G.first_open = compile_flow(
+        P, P.seq_k[0], (G.merge ? P.seq_w[0] + P.seq_w[G.n - 1] : P.seq_w[0]) * h);
+    G.last = compile_flow(P, P.seq_k[G.n - 1], P.seq_w[G.n - 1] * h);
+  }
+  return G;
+}
+
+// The kernels of the batch driver: step(x, open) advances the lanes of x, R state vectors
+// x[r][0..5] of lanes (R = registers: independent chains that overlap their latencies, each
+// sub-flow applied to all R before the next), by one step (false: a singular step; open:
+// the previous step left a sub-flow to merge); close(x) applies such a sub-flow before a
+// record.
+
+// The trig-free sub-flows of the Lie-Poisson pieces under P1: a rotation about axis a turns
+// (p_j, p_l) and (M_j, M_l) (j < l the other axes) by one rational rotation, evaluated as
+// polynomials in y = M_a^2 with the division last; a run of drifts adds M_d += g_d p_j p_l.
+// With every index a constant the state stays in registers: the step of one trajectory is
+// a chain of dependent sub-flows, and a load waiting for the store before it would
+// lengthen every link.
+struct LieOp {
+  int axis = -1;  // 0..2: a rotation about that axis; -1: drifts
+  double cu = 0, cv = 0, ru = 0, rd = 0, re0 = 0, re1 = 0, g[3] = {0, 0, 0};
+};
+
+// false when f is not one of these
+bool lie_op(const SubFlow& f, LieOp& op) {
+  op = LieOp{};
+  if (f.kind == SubFlow::SHEARS) {
+    for (const Term& t : f.terms) {
+      const int d = t.dst - 3;
+      if (d < 0 || d > 2 || t.a == t.b || t.a == d || t.b == d || t.a > 2 || t.b > 2)
+        return false;
+      op.g[d] += t.c;  // the drifts commute and are linear in t: their terms add up
+    }
+    return true;
+  }
+  const int a = f.k - 3, j = a == 0 ? 1 : 0, l = a == 2 ? 1 : 2;
+  if (f.kind != SubFlow::ROTATION || a < 0 || f.i[0] != j || f.j[0] != l || f.i[1] != j + 3 ||
+      f.j[1] != l + 3 || f.cu[0] != f.cu[1] || f.cv[0] != f.cv[1])
+    return false;
+  op = {a, f.cu[0], f.cv[0], f.ru[0], f.rd[0], f.re[0][0], f.re[0][1], {0, 0, 0}};
+  return true;
+}
+
+template <int A, class T>
+CLEBSCH_INLINE void lie_rotate(const LieOp& o, T (&x)[6]) {
+  constexpr int J = A == 0 ? 1 : 0, L = A == 2 ? 1 : 2;
+  const T xk = x[3 + A], y = xk * xk, y2 = y * y;
+  const T g = 1.0 / ((1.0 + o.re0 * y) + o.re1 * y2);
+  const T Dn = o.rd * y, u = 1.0 + o.ru * y, U = o.cu * xk, V = o.cv * xk;
+  const T a = x[J], b = x[L], c = x[3 + J], d = x[3 + L];
+  x[J] = a + (Dn * a + u * (U * b)) * g;
+  x[L] = b + (u * (V * a) + Dn * b) * g;
+  x[3 + J] = c + (Dn * c + u * (U * d)) * g;
+  x[3 + L] = d + (u * (V * c) + Dn * d) * g;
+}
+
+template <class T>
+CLEBSCH_INLINE void lie_flow(const LieOp& o, T (&x)[6]) {
+  switch (o.axis) {
+    case 0: lie_rotate<0>(o, x); break;
+    case 1: lie_rotate<1>(o, x); break;
+    case 2: lie_rotate<2>(o, x); break;
+    default:
+      x[3] = x[3] + o.g[0] * (x[1] * x[2]);
+      x[4] = x[4] + o.g[1] * (x[0] * x[2]);
+      x[5] = x[5] + o.g[2] * (x[0] * x[1]);
+  }
+}
+
+struct LieRationalSplitting {
+  static constexpr int registers = 4;  // four chains of sub-flows overlap their latencies
+  std::vector<LieOp> ops;  // one step (no merging across steps: rational flows)
+  template <int R, class T>
+  CLEBSCH_INLINE bool step(T (&x)[R][6], bool) const {
+    for (const LieOp& o : ops)
+      for (int r = 0; r < R; ++r) lie_flow(o, x[r]);
+    return true;
+  }
+  template <int R, class T>
+  CLEBSCH_INLINE void close(T (&)[R][6]) const {}
+};
+
+// The Lie-Poisson kernel of a program, when every sub-flow is one of its ops.
+bool lie_program(const Program& G, LieRationalSplitting& out) {
+  if (G.merge) return false;
+  out.ops.clear();
+  LieOp op;
+  if (G.n) {
+    if (!lie_op(G.first, op)) return false;
+    out.ops.push_back(op);
+  }
+  for (const SubFlow& f : G.body) {
+    if (!lie_op(f, op)) return false;
+    out.ops.push_back(op);
+  }
+  return true;
+}
+
+struct KahanKernel {
+  static constexpr int registers = 1;  // the solve has many values live
+  Kirchhoff K;
+  double h;
+  template <int R, class T>
+  CLEBSCH_INLINE bool step(T (&x)[R][6], bool) const {
+    for (int r = 0; r < R; ++r)
+      if (!kahan_lanes(K, h, x[r])) return false;
+    return true;
+  }
+  template <int R, class T>
+  CLEBSCH_INLINE void close(T (&)[R][6]) const {}
+};
+
+// The trajectories lo..hi of the batch in groups of R width<T> lanes (a short last group
+// repeats its last trajectory in the spare lanes).
+template <class T, int R, class Kernel>
+CLEBSCH_INLINE Failure soa_range(const Kernel& kernel, const double* x0, double* out, long batch,
+                                 long lo, long hi, long steps, long every) {
+  constexpr int V = width<T>(), W = R * V;
+  for (long b = lo; b < hi; b += W) {
+    const int nl = int(std::min<long>(W, hi - b));
+    T x[R][6];
+    for (int l = 0; l < W; ++l) {
+      const double* row = x0 + 6 * (b + std::min(l, nl - 1));
+      for (int i = 0; i < 6; ++i) set(x[l / V][i], l % V, row[i]);
+    }
+    for (int l = 0; l < nl; ++l) std::copy(x0 + 6 * (b + l), x0 + 6 * (b + l) + 6, out + 6 * (b + l));
+    bool open = false;
+    for (long s = 1; s <= steps; ++s) {
+      if (!kernel.template step<R>(x, open)) return {1, s};
+      open = true;
+      if (s % every == 0) {
+        kernel.template close<R>(x);
+        open = false;
+        double* rec = out + 6 * ((s / every) * batch + b);
+        for (int l = 0; l < nl; ++l)
+          for (int i = 0; i < 6; ++i) rec[6 * l + i] = get(x[l / V][i], l % V);
+      }
+    }
+  }
+  return {};
+}
+
+// The instruction sets, chosen at run time: the portable build (SSE2 on x86_64, NEON on
+// aarch64) everywhere, AVX2 and AVX-512 where the CPU has them; a kernel's lanes fill
+// Kernel::registers vector registers (interleaved chains).
+enum Simd { PORTABLE = 0, AVX2 = 1, AVX512 = 2 };
+const char* const kSimdNames[] = {"portable", "avx2", "avx512"};
+
+int detect_simd() {
+#if defined(__x86_64__) && defined(__GNUC__)
+  __builtin_cpu_init();
+  if (__builtin_cpu_supports("avx512f")) return AVX512;
+  if (__builtin_cpu_supports("avx2")) return AVX2;
+#endif
+  return PORTABLE;
+}
+
+int g_simd = detect_simd();
+const int g_simd_available = g_simd;
+
+template <class Kernel>
+Failure range_scalar(const Kernel& k, const double* x0, double* out, long batch, long lo, long hi,
+                     long steps, long every) {
+  return soa_range<double, 1>(k, x0, out, batch, lo, hi, steps, every);
+}
+template <class Kernel>
+Failure range_portable(const Kernel& k, const double* x0, double* out, long batch, long lo,
+                       long hi, long steps, long every) {
+  return soa_range<d2, Kernel::registers>(k, x0, out, batch, lo, hi, steps, every);
+}
+#if defined(__x86_64__) && defined(__GNUC__)
+template <class Kernel>
+__attribute__((target("avx2"))) Failure range_avx2(const Kernel& k, const double* x0, double* out,
+                                                   long batch, long lo, long hi, long steps,
+                                                   long every) {
+  return soa_range<d4, Kernel::registers>(k, x0, out, batch, lo, hi, steps, every);
+}
+template <class Kernel>
+__attribute__((target("avx512f"))) Failure range_avx512(const Kernel& k, const double* x0,
+                                                        double* out, long batch, long lo, long hi,
+                                                        long steps, long every) {
+  return soa_range<d8, Kernel::registers>(k, x0, out, batch, lo, hi, steps, every);
+}
+#endif
+
+// A batch split across threads in whole groups of lanes; one trajectory runs the scalar
+// code (the same operations as every lane).
+template <class Kernel>
+Failure soa_run(const Kernel& k, const double* x0, double* out, long batch, long steps, long every,
+                int threads) {
+  const int simd = batch == 1 ? -1 : g_simd;
+  const long W = (simd == AVX512 ? 8 : simd == AVX2 ? 4 : simd == PORTABLE ? 2 : 1) *
+                 (simd < 0 ? 1 : Kernel::registers);
+  auto range = [&](long lo, long hi) -> Failure {
+#if defined(__x86_64__) && defined(__GNUC__)
+    if (simd == AVX512) return range_avx512(k, x0, out, batch, lo, hi, steps, every);
+    if (simd == AVX2) return range_avx2(k, x0, out, batch, lo, hi, steps, every);
+#endif
+    if (simd == PORTABLE) return range_portable(k, x0, out, batch, lo, hi, steps, every);
+    return range_scalar(k, x0, out, batch, lo, hi, steps, every);
+  };
+  const long groups = (batch + W - 1) / W;
+  threads = int(std::max(1L, std::min<long>(threads, groups)));
+  if (threads == 1) return range(0, batch);
+  std::vector<Failure> fails(threads);
+  std::vector<std::thread> pool;
+  const long per = (groups + threads - 1) / threads;
+  for (int t = 0; t < threads; ++t)
+    pool.emplace_back([&, t] {
+      fails[t] = range(std::min(batch, t * per * W), std::min(batch, (t + 1) * per * W));
+    });
+  for (auto& th : pool) th.join();
+  for (const Failure& f : fails)
+    if (f.code) return f;
+  return {};
+}
+
 void check_state(const Array& x0) {
   if (x0.ndim() != 2 || x0.shape(1) != 6) throw std::invalid_argument("x0: expected shape (batch, 6)");
 }
@@ -540,6 +984,16 @@ Array field_run(const Field& K, int method, const Array& x0, double h, long step
   const double* in = x0.data();
   double* o = out.mutable_data();
   Failure f;
+  if constexpr (std::is_same<Field, Kirchhoff>::value) {
+    if (method == KAHAN) {
+      {
+        py::gil_scoped_release release;
+        f = soa_run(KahanKernel{K, h}, in, o, batch, steps, every, threads);
+      }
+      raise_failure(f, h);
+      return out;
+    }
+  }
   {
     py::gil_scoped_release release;
     f = run_batch(in, o, batch, steps, every, threads,
@@ -558,7 +1012,7 @@ Array field_run(const Field& K, int method, const Array& x0, double h, long step
 Array kirchhoff_run(int method, const Array& x0, const Array& coeffs, double h, long steps,
                     long every, int threads) {
   check_state(x0);
-  if (method < 0 || method > 2) throw std::invalid_argument("method: unknown native method");
+  if (method < 0 || method > 3) throw std::invalid_argument("method: unknown native method");
   const double* c = coeffs.data();
   if (coeffs.size() == 7)
     return field_run(Kirchhoff{{c[0], c[1], c[2]}, {c[3], c[4], c[5]}, c[6]}, method, x0, h,
@@ -570,8 +1024,9 @@ Array kirchhoff_run(int method, const Array& x0, const Array& coeffs, double h, 
   return field_run(G, method, x0, h, steps, every, threads);
 }
 
+// rational: the trig-free sub-flows, in SIMD lanes over the batch
 Array pieces_run(const Array& x0, const Array& blocks, const py::array_t<int>& seq_k,
-                 const Array& seq_w, double h, long steps, long every, int threads) {
+                 const Array& seq_w, double h, long steps, long every, int threads, bool rational) {
   check_state(x0);
   const Pieces P = make_pieces(blocks, seq_k, seq_w);
   for (int k : P.seq_k)
@@ -580,30 +1035,45 @@ Array pieces_run(const Array& x0, const Array& blocks, const py::array_t<int>& s
   Array out({nrec, batch, 6L});
   const double* in = x0.data();
   double* o = out.mutable_data();
-  // the last piece of a symmetric step is its first: between two steps with no record
-  // in between, the two sub-flows of that piece are merged into one
-  const size_t n = P.seq_k.size();
-  const bool merge = n >= 2 && P.seq_k[0] == P.seq_k[n - 1];
-  // the step after its first sub-flow (and without the merged last)
-  const std::vector<SubFlow> body = compile_stretch(P, 1, merge ? n - 1 : n, h);
-  SubFlow first, first_open, last;
-  if (n) {
-    first = compile_flow(P, P.seq_k[0], P.seq_w[0] * h);
-    first_open = compile_flow(P, P.seq_k[0], (merge ? P.seq_w[0] + P.seq_w[n - 1] : P.seq_w[0]) * h);
-    last = compile_flow(P, P.seq_k[n - 1], P.seq_w[n - 1] * h);
+  const Program G = compile_program(P, h, !rational);
+  LieRationalSplitting lie;
+  if (rational && !lie_program(G, lie))
+    throw std::invalid_argument("blocks: the rational rotations are for the Lie-Poisson "
+                                "pieces under P1");
+  py::gil_scoped_release release;
+  if (rational) {
+    soa_run(lie, in, o, batch, steps, every, threads);
+    return out;
   }
-  {
-    py::gil_scoped_release release;
-    run_batch(in, o, batch, steps, every, threads, [&](Lanes& x, int nl, bool open) {
-      if (n == 0) return 0;  // no active piece: the identity
-      sub_flow_lanes(open ? first_open : first, x, nl);
-      for (const SubFlow& f : body) sub_flow_lanes(f, x, nl);
-      return 0;
-    }, [&](Lanes& x, int nl) {
-      if (merge) sub_flow_lanes(last, x, nl);
-    });
-  }
+  run_batch(in, o, batch, steps, every, threads, [&](Lanes& x, int nl, bool open) {
+    if (G.n == 0) return 0;  // no active piece: the identity
+    sub_flow_lanes(open ? G.first_open : G.first, x, nl);
+    for (const SubFlow& f : G.body) sub_flow_lanes(f, x, nl);
+    return 0;
+  }, [&](Lanes& x, int nl) {
+    if (G.merge) sub_flow_lanes(G.last, x, nl);
+  });
   return out;
+}
+
+// The trig-free sub-flow of a compiled flow on one state, for the SE(3) lift: in the
+// polynomial form of lie_rotate (the division starts early), the 2x2 maps applied.
+inline int rational_applied(const SubFlow& f, double* x, Applied* out) {
+  const double xk = x[f.k], y = xk * xk, y2 = y * y;
+  double D = 0.0, S = 1.0;  // a shear's (q = 0)
+  for (int n = 0; n < f.nb; ++n) {
+    if (f.kind != SubFlow::SHEARS && (n == 0 || f.kind == SubFlow::GENERAL)) {
+      const double g = 1.0 / ((1.0 + f.re[n][0] * y) + f.re[n][1] * y2);
+      D = (f.rd[n] * y) * g;
+      S = (1.0 + f.ru[n] * y) * g;
+    }
+    const double US = (f.cu[n] * xk) * S, VS = (f.cv[n] * xk) * S;
+    const double xi = x[f.i[n]], xj = x[f.j[n]];
+    x[f.i[n]] = xi + (D * xi + US * xj);
+    x[f.j[n]] = xj + (VS * xi + D * xj);
+    out[n] = {f.i[n], f.j[n], D, US, VS};
+  }
+  return f.nb;
 }
 
 // The kick of the constant world forces for time t: F_body = R^T F_world adds to p, and
@@ -628,12 +1098,16 @@ inline void kick(double* x, const double* R, const double* F, long nf, double t)
 // index -1 is a kick by the constant world forces.
 py::tuple rigid_run(const Array& x0, const Array& R0, const Array& r0, const Array& blocks,
                     const py::array_t<int>& seq_k, const Array& seq_w, const Array& vel,
-                    const Array& forces, double h, long steps, long every) {
+                    const Array& forces, double h, long steps, long every, bool rational) {
   if (x0.size() != 6 || R0.size() != 9 || r0.size() != 3 || vel.size() != 3)
     throw std::invalid_argument("x0, R0, r0: expected sizes 6, 9, 3");
   if (forces.ndim() != 2 || forces.shape(1) != 6)
     throw std::invalid_argument("forces: expected shape (n, 6)");
   const Pieces P = make_pieces(blocks, seq_k, seq_w);
+  std::vector<SubFlow> flows(P.seq_k.size());  // compiled for h: the rational sub-flows
+  if (rational)
+    for (size_t n = 0; n < flows.size(); ++n)
+      if (P.seq_k[n] >= 0) flows[n] = compile_flow(P, P.seq_k[n], P.seq_w[n] * h);
   const long nrec = 1 + steps / every, nf = forces.shape(0);
   Array xs({nrec, 6L}), Rs({nrec, 3L, 3L}), rs({nrec, 3L});
   double x[6], R[9], r[3];
@@ -659,7 +1133,7 @@ py::tuple rigid_run(const Array& x0, const Array& R0, const Array& r0, const Arr
           continue;
         }
         const double pk = x[k];
-        const int na = piece_flow(P, k, t, x, ap);
+        const int na = rational ? rational_applied(flows[n], x, ap) : piece_flow(P, k, t, x, ap);
         if (k >= 3) {
           for (int a = 0; a < na; ++a) {
             if (ap[a].i < 3) continue;  // the block acting on M: apply it to each row of R
@@ -769,7 +1243,7 @@ void check_forces(const Array& forces) {
 // coeffs: (A1..A3, B1..B3, sign) of a diagonal body, or the 36 entries of K (row-major)
 py::tuple cayley_run(int method, const Array& x0, const Array& R0, const Array& r0,
                      const Array& coeffs, const Array& forces, double h, long steps, long every) {
-  if (method < 0 || method > 2) throw std::invalid_argument("method: unknown native method");
+  if (method < 0 || method > 3) throw std::invalid_argument("method: unknown native method");
   check_forces(forces);
   Pose P(x0, R0, r0, 1 + steps / every);
   const double* c = coeffs.data();
@@ -808,10 +1282,7 @@ py::tuple p2_cayley_run(const Array& x0, const Array& R0, const Array& r0, const
   for (int k : PC.seq_k)
     if (k < 0) throw std::invalid_argument("seq: the kicks are applied by the pose loop");
   if (n == 0) throw std::invalid_argument("seq: no active piece");
-  const bool merge = n >= 2 && PC.seq_k[0] == PC.seq_k[n - 1];
-  const std::vector<SubFlow> body = compile_stretch(PC, 1, merge ? n - 1 : n, h);
-  const SubFlow first = compile_flow(PC, PC.seq_k[0], PC.seq_w[0] * h);
-  const SubFlow last = compile_flow(PC, PC.seq_k[n - 1], PC.seq_w[n - 1] * h);
+  const Program G = compile_program(PC, h, true);
   const double* c = coeffs.data();
   const Kirchhoff K{{c[0], c[1], c[2]}, {c[3], c[4], c[5]}, c[6]};
   Pose P(x0, R0, r0, 1 + steps / every);
@@ -824,9 +1295,9 @@ py::tuple p2_cayley_run(const Array& x0, const Array& R0, const Array& r0, const
                     z[0][i] = sign * (s * y[i]);
                     z[0][3 + i] = sign * y[3 + i];
                   }
-                  sub_flow_lanes(first, z, 1);
-                  for (const SubFlow& f : body) sub_flow_lanes(f, z, 1);
-                  if (merge) sub_flow_lanes(last, z, 1);
+                  sub_flow_lanes(G.first, z, 1);
+                  for (const SubFlow& f : G.body) sub_flow_lanes(f, z, 1);
+                  if (G.merge) sub_flow_lanes(G.last, z, 1);
                   for (int i = 0; i < 3; ++i) {
                     y[i] = sign * (z[0][i] / s);
                     y[3 + i] = sign * z[0][3 + i];
@@ -872,21 +1343,40 @@ Array kirchhoff_field(const Array& x, const Array& coeffs, bool jac) {
 
 PYBIND11_MODULE(_native, m) {
   m.doc() = "compiled stepper loops of clebsch";
-  m.attr("abi_version") = 3;
+  m.attr("abi_version") = 4;
   m.attr("KAHAN") = int(KAHAN);
   m.attr("MIDPOINT") = int(MIDPOINT);
   m.attr("RK4") = int(RK4);
+  m.attr("KAHAN_GAUSS") = int(KAHAN_GAUSS);
   m.def("kirchhoff_run", &kirchhoff_run, py::arg("method"), py::arg("x0"), py::arg("coeffs"),
         py::arg("h"), py::arg("steps"), py::arg("every"), py::arg("threads"),
         "Kahan / midpoint / RK4 on sign * Kirchhoff(A, B) (7 coeffs) or the general field of K "
         "(36) for a batch (batch, 6)");
   m.def("pieces_run", &pieces_run, py::arg("x0"), py::arg("blocks"), py::arg("seq_k"),
         py::arg("seq_w"), py::arg("h"), py::arg("steps"), py::arg("every"), py::arg("threads"),
-        "a splitting: a sequence of exact piece flows, for a batch (batch, 6)");
+        py::arg("rational") = false,
+        "a splitting: a sequence of piece flows (exact, or with the rotations of the rational "
+        "Cayley form) for a batch (batch, 6)");
   m.def("rigid_run", &rigid_run, py::arg("x0"), py::arg("R0"), py::arg("r0"), py::arg("blocks"),
         py::arg("seq_k"), py::arg("seq_w"), py::arg("vel"), py::arg("forces"), py::arg("h"),
-        py::arg("steps"), py::arg("every"),
+        py::arg("steps"), py::arg("every"), py::arg("rational") = false,
         "a Lie-Poisson splitting lifted to SE(3), with kicks by constant world forces");
+  m.def("simd", [](py::object name) {
+    if (!name.is_none()) {
+      const std::string want = py::str(name);
+      int found = -1;
+      for (int s = 0; s <= g_simd_available; ++s)
+        if (want == kSimdNames[s]) found = s;
+      if (found < 0)
+        throw std::invalid_argument("simd: expected one of the instruction sets this CPU has "
+                                    "(portable up to " + std::string(kSimdNames[g_simd_available]) +
+                                    "), got " + want);
+      g_simd = found;
+    }
+    return std::string(kSimdNames[g_simd]);
+  }, py::arg("name") = py::none(),
+  "the instruction set of the SIMD batch loops (portable, avx2, avx512), chosen at import "
+  "from the CPU; a name sets it (for tests: every set gives the same numbers)");
   m.def("cayley_run", &cayley_run, py::arg("method"), py::arg("x0"), py::arg("R0"),
         py::arg("r0"), py::arg("coeffs"), py::arg("forces"), py::arg("h"), py::arg("steps"),
         py::arg("every"),
