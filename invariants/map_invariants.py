@@ -1,0 +1,468 @@
+"""What a Kahan map keeps, found over prime fields and checked exactly over Q.
+
+Every search here is linear in unknown coefficients once it is evaluated at
+sample points: points are drawn mod p, the map is evaluated mod p
+(``two_point._ModularMap``), the kernel is taken exactly over ``F_p`` in reduced
+echelon form (canonical, so primes can be combined by CRT), lifted by rational
+reconstruction (``two_point._multimodular``), and accepted only when the lift
+holds exactly over Q at fresh rational points, with ``phi`` and ``J`` evaluated
+independently of the search (exact rational arithmetic, the Jacobian from exact
+derivatives, ``darboux.jacobian_at``).
+
+* Invariant measures ``dx / rho``: ``rho(phi x) = J(x) rho(x)`` for ``rho`` of
+  degree <= k, the discrete form of ``L_X (rho^-1 Omega) = 0``; mod p, ``J`` comes
+  from Kahan's closed form ``det(I + eps DX(phi x)) / det(I - eps DX(x))``.
+* Darboux polynomials ``D(phi x) = kappa c(x) D(x)`` with the constant ``kappa`` an
+  unknown: a generalised eigenvalue problem ``A u = kappa B u`` on the coefficients,
+  solved by the characteristic polynomial of a random square compression and a
+  kernel for each root in ``F_p``.
+* Integrals from orbit quadrics (Hirota-Kimura bases): for a set ``S`` of monomials
+  such that each orbit lies on exactly one quadric ``sum_{m in S} c_m(x) m = 0``,
+  the normalised coefficients ``c_m / c_pivot`` are conserved rational functions of
+  ``x``; their degree along a random line is found first (univariate, exact mod p),
+  then ``N - r D = 0`` is solved by undetermined coefficients in 6 variables when
+  that degree is within ``max_degree``.
+"""
+
+from __future__ import annotations
+
+import random
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import flint
+
+from invariants import darboux, poly, two_point
+from invariants.maps import RationalMap
+from invariants.two_point import UnluckyPrime, _echelon, _ModularMap, _multimodular, _null
+
+#: rows beyond the number of unknowns in every sampled linear system
+EXTRA_ROWS = 24
+#: fresh rational points every lifted result must hold at exactly
+VERIFY_POINTS = 6
+
+
+def _rational_points(dim: int, count: int, seed: int, size: int = 40) -> list[list]:
+    rng = random.Random(seed)
+    return [[flint.fmpq(rng.choice([-1, 1]) * rng.randint(1, size), rng.randint(1, size))
+             for _ in range(dim)] for _ in range(count)]
+
+
+def fresh_points(phi: RationalMap, count: int, seed: int) -> list[list]:
+    """Rational points where ``phi`` and ``phi^2`` are defined, none seen by a search
+    (searches sample mod p)."""
+    out, k = [], 0
+    while len(out) < count:
+        x = _rational_points(phi.dim, 1, seed + 7919 * k)[0]
+        k += 1
+        try:
+            phi(phi(x))
+        except ZeroDivisionError:
+            continue
+        out.append(x)
+    return out
+
+
+def monomial_values(x: Sequence[int], exps: Sequence[tuple], p: int) -> list[int]:
+    """``x^m mod p`` for each exponent ``m`` (powers tabulated once)."""
+    top = max((max(m) for m in exps), default=0)
+    pw = []
+    for xi in x:
+        row = [1]
+        for _ in range(top):
+            row.append(row[-1] * xi % p)
+        pw.append(row)
+    out = []
+    for m in exps:
+        v = 1
+        for i, e in enumerate(m):
+            if e:
+                v = v * pw[i][e] % p
+        out.append(v)
+    return out
+
+
+def to_poly(R, exps: Sequence[tuple], coeffs: Sequence) -> object:
+    return R.from_dict({m: c for m, c in zip(exps, coeffs) if c != 0})
+
+
+class ModularKahan:
+    """A Kahan map mod p with its Jacobian from the closed form (no polynomial ``J``)."""
+
+    def __init__(self, field: Sequence, phi: RationalMap, eps, p: int):
+        self.map = _ModularMap(phi, p)
+        self.p = p
+        self.dim = phi.dim
+        e = poly.rational(eps)
+        self.eps = int(e.p) * pow(int(e.q), -1, p) % p
+        R = phi.ring
+        X = [f.project_to_context(R) if f.context() is not R else f for f in field]
+        self.DX = [[f.derivative(k) for k in range(self.dim)] for f in X]
+
+    def _reduce(self, q) -> int:
+        q = poly.rational(q)
+        return int(q.p) * pow(int(q.q), -1, self.p) % self.p
+
+    def _det(self, x, sign: int) -> int:
+        z = [flint.fmpz(v) for v in x]
+        n, p = self.dim, self.p
+        rows = [[(int(i == k) + sign * self.eps * self._reduce(self.DX[i][k](*z))) % p
+                 for k in range(n)] for i in range(n)]
+        return int(flint.nmod_mat(rows, p).det())
+
+    def step(self, x: Sequence[int]) -> tuple[list[int], int]:
+        """``(phi(x), J(x))`` mod p; raises ZeroDivisionError where either is singular."""
+        y = self.map(x)
+        den = self._det(x, -1)
+        if den == 0:
+            raise ZeroDivisionError("J is singular here mod p")
+        return y, self._det(y, +1) * pow(den, -1, self.p) % self.p
+
+
+def _sample(rng, dim, p):
+    return [rng.randrange(1, p) for _ in range(dim)]
+
+
+# -- invariant measures ----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Measure:
+    """Densities ``rho`` of degree <= ``degree`` with ``rho(phi x) = J(x) rho(x)``: the
+    solution space's reduced echelon basis, and its dimension at each degree <= k."""
+
+    degree: int
+    basis: list  # polynomials over Q
+    dimensions: list  # dimensions[k]: the solutions of degree <= k
+    primes: list
+    verified_points: int
+    seconds: float
+
+    def as_json(self) -> dict:
+        return {"degree": self.degree, "dimension": len(self.basis),
+                "basis": [str(b) for b in self.basis], "dimensions": self.dimensions}
+
+
+def measure(field: Sequence, phi: RationalMap, eps, degree: int, seed: int = 0,
+            max_primes: int = two_point.MAX_PRIMES) -> Measure:
+    """Invariant measures ``dx / rho``, ``rho`` of degree <= ``degree``."""
+    t0 = time.perf_counter()
+    n = phi.dim
+    # highest degree first: the echelon basis then shows the degree of each element
+    exps = [m for k in range(degree, -1, -1) for m in poly.monomials(n, k)]
+    ncols = len(exps)
+
+    def run(p):
+        fp = ModularKahan(field, phi, eps, p)
+        rng = random.Random(seed)
+        rows = []
+        while len(rows) < ncols + EXTRA_ROWS:
+            x = _sample(rng, n, p)
+            try:
+                y, J = fp.step(x)
+            except ZeroDivisionError:
+                continue
+            a, b = monomial_values(y, exps, p), monomial_values(x, exps, p)
+            rows.append([(u - J * v) % p for u, v in zip(a, b)])
+        basis = _echelon(_null(rows, ncols, p), p)
+        key = (len(basis), tuple(two_point._pivots(basis)))
+        return None, key, basis
+
+    pts = fresh_points(phi, VERIFY_POINTS, seed + 1)
+    Jq = [darboux.jacobian_at(phi, x) for x in pts]
+    images = [phi(x) for x in pts]
+
+    def lift(_, lifted):
+        return [to_poly(phi.ring, exps, v) for v in lifted]
+
+    def accept(basis):
+        return all(r(*y) == J * r(*x) for r in basis for x, y, J in zip(pts, images, Jq))
+
+    _, basis, used = _multimodular(run, lift, accept, two_point.PRIME, max_primes, phi)
+    dims = [sum(1 for b in basis if b.total_degree() <= k) for k in range(degree + 1)]
+    return Measure(degree, basis, dims, used, len(pts), time.perf_counter() - t0)
+
+
+def is_measure_density(phi: RationalMap, rho, points: Sequence) -> bool:
+    """``rho(phi x) = J(x) rho(x)`` exactly, ``J`` from exact derivatives at each point."""
+    return all(rho(*phi(x)) == darboux.jacobian_at(phi, x) * rho(*x) for x in points)
+
+
+# -- Darboux polynomials with a free constant ------------------------------------------
+
+
+@dataclass(frozen=True)
+class DarbouxFamily:
+    """``D(phi x) = kappa c(x) D(x)`` for every ``D`` in ``basis``."""
+
+    kappa: object  # fmpq
+    basis: list
+
+
+def darboux_free_constant(phi: RationalMap, cofactor: darboux.RationalFunction, degree: int,
+                          seed: int = 0, max_primes: int = 8) -> list[DarbouxFamily]:
+    """All ``(kappa, D)`` with ``D`` of degree <= ``degree`` and ``D(phi x) = kappa c(x)
+    D(x)``, ``kappa`` rational. Mod p: ``A u = kappa B u`` with ``A_s = m(phi x_s)``,
+    ``B_s = c(x_s) m(x_s)``; the candidates for ``kappa`` are the roots in ``F_p`` of the
+    characteristic polynomial of ``(S B)^-1 S A`` for a random ``S``; each root with a
+    kernel of the full ``A - kappa B`` is a family. Families are matched between
+    primes by their dimension and pivots."""
+    n = phi.dim
+    exps = [m for k in range(degree, -1, -1) for m in poly.monomials(n, k)]
+    ncols = len(exps)
+    # the search runs on c / c(0) (when defined), whose kappa is short; it is scaled back
+    origin = [flint.fmpq(0)] * n
+    scale = flint.fmpq(1)
+    if cofactor.denominator(*origin) != 0 and cofactor.numerator(*origin) != 0:
+        scale = cofactor(*origin)
+    cofactor_0 = darboux.RationalFunction(cofactor.numerator / scale, cofactor.denominator)
+
+    def run(p):
+        fp = _ModularMap(phi, p)
+        rng = random.Random(seed)
+        A, B = [], []
+        while len(A) < ncols + EXTRA_ROWS:
+            x = _sample(rng, n, p)
+            try:
+                y = fp(x)
+                cn = fp._reduce(cofactor_0.numerator(*map(flint.fmpz, x)))
+                cd = fp._reduce(cofactor_0.denominator(*map(flint.fmpz, x)))
+            except ZeroDivisionError:
+                continue
+            if cd == 0:
+                continue
+            c = cn * pow(cd, -1, p) % p
+            A.append(monomial_values(y, exps, p))
+            B.append([c * v % p for v in monomial_values(x, exps, p)])
+        S = flint.nmod_mat([[rng.randrange(p) for _ in A] for _ in range(ncols)], p)
+        SA, SB = S * flint.nmod_mat(A, p), S * flint.nmod_mat(B, p)
+        try:
+            M = SB.inv() * SA
+        except ZeroDivisionError:
+            raise UnluckyPrime("singular compression") from None
+        charpoly = flint.nmod_poly(M.charpoly().coeffs(), p)
+        found = []
+        for root, _ in charpoly.roots():
+            k = int(root)
+            rows = [[(a - k * b) % p for a, b in zip(ra, rb)] for ra, rb in zip(A, B)]
+            basis = _echelon(_null(rows, ncols, p), p)
+            if basis:
+                found.append((tuple(two_point._pivots(basis)), k, basis))
+        found.sort()
+        key = tuple((piv, len(b)) for piv, _, b in found)
+        vectors = [[k] + [0] * (ncols - 1) for _, k, _ in found] + [v for *_, b in found
+                                                                     for v in b]
+        return key, key, vectors
+
+    pts = fresh_points(phi, VERIFY_POINTS, seed + 2)
+    images = [phi(x) for x in pts]
+    cvals = [cofactor_0(*x) for x in pts]
+
+    def lift(key, lifted):
+        out, pos = [], len(key)
+        for j, (_, dim) in enumerate(key):
+            out.append(DarbouxFamily(lifted[j][0],
+                                     [to_poly(phi.ring, exps, v)
+                                      for v in lifted[pos:pos + dim]]))
+            pos += dim
+        return out
+
+    def accept(families):
+        return all(D(*y) == f.kappa * c * D(*x) for f in families for D in f.basis
+                   for x, y, c in zip(pts, images, cvals))
+
+    try:
+        _, families, _ = _multimodular(run, lift, accept, two_point.PRIME, max_primes, phi)
+    except ArithmeticError:
+        raise ArithmeticError("Darboux search: no verified lift over Q; raise max_primes"
+                              ) from None
+    return [DarbouxFamily(f.kappa / scale, f.basis) for f in families]
+
+
+# -- integrals from orbit quadrics -----------------------------------------------------
+
+
+def _orbit_quadric(fp, x, support, steps: int):
+    """The quadrics over ``support`` through the orbit of ``x`` mod p (echelon basis)."""
+    rows = [monomial_values(y, support, fp.p) for y in fp.orbit(x, steps)]
+    return _echelon(_null(rows, len(support), fp.p), fp.p)
+
+
+def hk_subbases(phi: RationalMap, support: Sequence[tuple], max_size: int,
+                seed: int = 0, p: int = two_point.PRIME) -> list[tuple]:
+    """Minimal subsets ``S`` of ``support`` (at most ``max_size`` monomials) on which every
+    orbit lies on exactly one quadric (checked at two random points mod p)."""
+    import itertools
+
+    fp = _ModularMap(phi, p)
+    rng = random.Random(seed)
+    xs = [_sample(rng, phi.dim, p) for _ in range(2)]
+    minimal = []
+    for r in range(2, max_size + 1):
+        for S in itertools.combinations(support, r):
+            if any(set(m) <= set(S) for m in minimal):
+                continue
+            if all(len(_orbit_quadric(fp, x, list(S), len(S) + 8)) == 1 for x in xs):
+                minimal.append(S)
+    return minimal
+
+
+def line_degrees(phi: RationalMap, S: Sequence[tuple], seed: int = 0,
+                 p: int = two_point.PRIME, max_degree: int = 40) -> list[int]:
+    """For each normalised coefficient of the quadric over ``S``: ``max(deg N, deg D)``
+    of the coefficient restricted to a random line, exactly mod p (0 for a constant)."""
+    fp = _ModularMap(phi, p)
+    rng = random.Random(seed)
+    a, b = _sample(rng, phi.dim, p), _sample(rng, phi.dim, p)
+    ts = list(range(1, 2 * max_degree + 8))
+    vals = [_orbit_quadric(fp, [(u + t * v) % p for u, v in zip(a, b)], list(S),
+                           len(S) + 8)[0] for t in ts]
+    out = []
+    for j in range(len(S)):
+        if vals[0][j] == 1 and all(v[j] == 1 for v in vals):
+            continue  # the pivot
+        for k in range(max_degree + 1):
+            rows = [[pow(t, i, p) for i in range(k + 1)] + [-v[j] * pow(t, i, p) % p
+                                                           for i in range(k + 1)]
+                    for t, v in zip(ts, vals)]
+            if _null(rows, 2 * k + 2, p):
+                out.append(k)
+                break
+        else:
+            out.append(-1)
+    return out
+
+
+@dataclass(frozen=True)
+class Integral:
+    numerator: object
+    denominator: object
+    source: str  # where it came from (the Hirota-Kimura basis, or the two-point search)
+
+    def __call__(self, *x):
+        return self.numerator(*x) / self.denominator(*x)
+
+    def as_json(self) -> dict:
+        return {"numerator": str(self.numerator), "denominator": str(self.denominator)}
+
+
+def hk_integrals(phi: RationalMap, S: Sequence[tuple], degree: int, seed: int = 0,
+                 max_primes: int = 16) -> list[Integral]:
+    """The normalised coefficients of the unique quadric over ``S`` through each orbit,
+    as exact rational functions with numerator and denominator of degree <= ``degree``
+    (undetermined coefficients mod p, lifted, and conserved exactly at fresh points)."""
+    n = phi.dim
+    exps = [m for k in range(degree, -1, -1) for m in poly.monomials(n, k)]
+    ncols = len(exps)
+    S = list(S)
+
+    def run(p):
+        fp = _ModularMap(phi, p)
+        rng = random.Random(seed)
+        xs, vals = [], []
+        while len(xs) < 2 * ncols + EXTRA_ROWS:
+            x = _sample(rng, n, p)
+            try:
+                K = _orbit_quadric(fp, x, S, len(S) + 8)
+            except ZeroDivisionError:
+                continue
+            if len(K) != 1:
+                continue
+            xs.append(monomial_values(x, exps, p))
+            vals.append(K[0])
+        piv = two_point._pivots([vals[0]])[0]
+        out, cols = [], []
+        for j in range(len(S)):
+            if j == piv or all(v[j] == vals[0][j] for v in vals):
+                continue  # the pivot and constant coefficients
+            rows = [m + [-v[j] * c % p for c in m] for m, v in zip(xs, vals)]
+            K = _echelon(_null(rows, 2 * ncols, p), p)
+            if len(K) == 1:
+                out.append(K[0])
+                cols.append(j)
+        key = (piv, tuple(cols), tuple(tuple(two_point._pivots([v])) for v in out))
+        return key, key, out
+
+    pts = fresh_points(phi, VERIFY_POINTS, seed + 3)
+    images = [phi(x) for x in pts]
+
+    def lift(key, lifted):
+        return [Integral(to_poly(phi.ring, exps, v[:ncols]), to_poly(phi.ring, exps, v[ncols:]),
+                         "hk:" + " ".join(_monomial_name(m) for m in S)) for v in lifted]
+
+    def accept(ints):
+        return all(is_conserved(I, pts, images) for I in ints)
+
+    _, ints, _ = _multimodular(run, lift, accept, two_point.PRIME, max_primes, phi)
+    return ints
+
+
+def _monomial_name(m: tuple) -> str:
+    parts = [f"{v}^{e}" if e > 1 else v for v, e in zip(poly.STATE, m) if e]
+    return "*".join(parts) or "1"
+
+
+def is_conserved(I, points: Sequence, images: Sequence | None = None,
+                 phi: RationalMap | None = None) -> bool:
+    """``I(phi x) = I(x)`` exactly at each rational point; ``I`` not constant on them."""
+    images = images if images is not None else [phi(x) for x in points]
+    vals = set()
+    for x, y in zip(points, images):
+        a, b = I(*x), I(*y)
+        if a != b:
+            return False
+        vals.add(a)
+    return len(vals) > 1
+
+
+def two_point_integrals(phi: RationalMap) -> list[Integral]:
+    """The two-point conserved ratios ``N(x, phi x) / D(x, phi x)`` as rational functions
+    of ``x`` alone (``two_point.search``; ``on_graph`` clears the map's denominator)."""
+    found = two_point.search(phi)
+    out = []
+    for r in found.ratios:
+        a, b = r.on_graph(phi)
+        f = darboux.RationalFunction.reduced(a, b)
+        out.append(Integral(f.numerator, f.denominator, "two-point"))
+    return out
+
+
+def jacobian_rank(integrals: Sequence, x: Sequence) -> int:
+    """Rank of the exact gradients of the integrals at the rational point ``x``
+    (a lower bound of the number of functionally independent ones; generic ``x``)."""
+    if not integrals:
+        return 0
+    q = [poly.rational(v) for v in x]
+    rows = []
+    for I in integrals:
+        N, D = I.numerator, I.denominator
+        nv, dv = N(*q), D(*q)
+        rows.append([(N.derivative(k)(*q) * dv - nv * D.derivative(k)(*q)) / dv**2
+                     for k in range(len(q))])
+    return flint.fmpq_mat(rows).rank()
+
+
+def independent_subset(integrals: Sequence, x: Sequence) -> list:
+    """A greedy maximal functionally independent subset, simplest (fewest terms) first."""
+    order = sorted(integrals, key=lambda I: len(I.numerator.monoms()) +
+                   len(I.denominator.monoms()))
+    chosen: list = []
+    for I in order:
+        if jacobian_rank([*chosen, I], x) > len(chosen):
+            chosen.append(I)
+    return chosen
+
+
+# -- composition -----------------------------------------------------------------------
+
+
+def commute_at(phi: RationalMap, psi: RationalMap, points: Sequence) -> bool:
+    """``phi(psi x) == psi(phi x)`` exactly at every point."""
+    return all(phi(psi(x)) == psi(phi(x)) for x in points)
+
+
+def combined_field(X: Sequence, Y: Sequence, c) -> list:
+    """``X + c Y`` (a quadratic field again)."""
+    cq = poly.rational(c)
+    return [a + cq * b for a, b in zip(X, Y)]
