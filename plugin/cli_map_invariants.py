@@ -16,12 +16,19 @@ import time
 from fractions import Fraction
 
 from invariants import darboux, maps, orbits, poly, two_point
+from invariants import map_invariants as mi
 from models import ClebschSystem, EulerTop
 from plugin.output import check_writable, write_json
+from plugin.progress import Progress
 
 SYSTEMS = ("euler", "clebsch")
-MAPS = ("kahan", "kahan-x", "kahan-y")
+MAPS = ("kahan", "kahan-x", "kahan-y", "kahan-xy")
+#: the c of the field X + c Y whose Kahan map is --map kahan-xy
+XY_C = Fraction(1, 2)
 MAX_DEGREE = 6
+MAX_MEASURE_DEGREE = 8
+#: the cofactors c = F / d^j of the free-constant Darboux search: j <= this
+MAX_DENOMINATOR_POWER = 3
 DEFAULT_EPS = "1/10"
 #: most decimal digits of eps's numerator and denominator, by system: the Clebsch
 #: Jacobian (degree 30, ~20000 terms) is factorised over Q, which takes minutes at 17
@@ -32,6 +39,7 @@ EXAMPLE = """\
 examples:
   clebsch map-invariants --system euler                   # J = n^2/d^4, Darboux quadrics
   clebsch map-invariants --system clebsch --map kahan-y --eps 1/20 --json kahan_y.json
+  clebsch map-invariants --system clebsch --map kahan-x --measure-degree 6 --integrals
 """
 
 
@@ -45,7 +53,8 @@ def register(sub):
         epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--system", default="euler", help=f"one of {', '.join(SYSTEMS)} "
                    "(default euler)")
-    p.add_argument("--map", default="kahan", help="kahan (of X), kahan-x (the same), kahan-y "
+    p.add_argument("--map", default="kahan", help="kahan (of X), kahan-x (the same), kahan-y, "
+                   f"kahan-xy (of X + {XY_C} Y) "
                    "(Clebsch only; default kahan)")
     p.add_argument("--degree", default="2", help=f"highest degree of the Darboux polynomials, "
                    f"0..{MAX_DEGREE} (default 2)")
@@ -53,6 +62,15 @@ def register(sub):
                    f"1/10 or 0.05, numerator and denominator of at most "
                    f"{MAX_EPS_DIGITS['clebsch']} digits for clebsch, "
                    f"{MAX_EPS_DIGITS['euler']} for euler (default {DEFAULT_EPS})")
+    p.add_argument("--measure-degree", default=None, metavar="D",
+                   help=f"search invariant measures dx / rho with rho of degree <= D, "
+                        f"0..{MAX_MEASURE_DEGREE} (rho(phi x) = J(x) rho(x), exact over Q)")
+    p.add_argument("--integrals", action="store_true",
+                   help="first integrals of the map: Darboux polynomials for c = kappa F / d^j "
+                        "(kappa free, F a factor of J, j <= 3), the two-point ratios, "
+                        "ratios of measure densities; the functionally independent ones "
+                        "with their Jacobian rank")
+    p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
     p.add_argument("--json", default=None, metavar="PATH", help="write the results as JSON")
     p.set_defaults(func=run)
 
@@ -63,8 +81,9 @@ def parse(system: str, map_name: str, degree, eps) -> tuple[str, str, int, Fract
         raise ValueError(f"--system: unknown system {system!r}; known: {', '.join(SYSTEMS)}")
     if map_name not in MAPS:
         raise ValueError(f"--map: unknown map {map_name!r}; known: {', '.join(MAPS)}")
-    if system == "euler" and map_name == "kahan-y":
-        raise ValueError("--map: 'kahan-y' needs the field Y, which only --system clebsch has")
+    if system == "euler" and map_name in ("kahan-y", "kahan-xy"):
+        raise ValueError(f"--map: {map_name!r} needs the field Y, which only --system clebsch "
+                         "has")
     try:
         deg = int(str(degree))
     except ValueError:
@@ -85,32 +104,69 @@ def parse(system: str, map_name: str, degree, eps) -> tuple[str, str, int, Fract
     return system, map_name, deg, e
 
 
+def parse_measure_degree(value) -> int | None:
+    if value is None:
+        return None
+    try:
+        deg = int(str(value))
+    except ValueError:
+        raise ValueError(f"--measure-degree: not an integer: {value!r}") from None
+    if not 0 <= deg <= MAX_MEASURE_DEGREE:
+        raise ValueError(f"--measure-degree: {deg} is outside 0..{MAX_MEASURE_DEGREE}")
+    return deg
+
+
 def field_of(system: str, map_name: str):
     """``(model, exact field)`` for a system and map name."""
     if system == "euler":
         model = EulerTop()
         return model, model.exact_X
     model = ClebschSystem()
+    if map_name == "kahan-xy":
+        return model, mi.combined_field(model.exact_X, model.exact_Y, XY_C)
     return model, model.exact_Y if map_name == "kahan-y" else model.exact_X
 
 
+class Stages:
+    """Wall time and peak resident memory (so far) after each stage, with a progress line."""
+
+    def __init__(self, bar=None, total: int = 1):
+        self.rows: dict = {}
+        self.bar, self.total = bar, total
+        self.t = time.perf_counter()
+
+    def done(self, name: str) -> None:
+        now = time.perf_counter()
+        self.rows[name] = {"seconds": now - self.t, "peak_rss_mb": darboux.peak_rss_mb()}
+        self.t = now
+        if self.bar is not None:
+            self.bar.label = f"map-invariants: {name} done"
+            self.bar(len(self.rows), self.total)
+
+
 def analyse(system: str, map_name: str, degree: int, eps: Fraction,
-            steps: int = 2000, seed: int = 0) -> dict:
+            steps: int = 2000, seed: int = 0, measure_degree: int | None = None,
+            integrals: bool = False, bar=None) -> dict:
     """Everything the command reports, as the JSON document."""
     t0 = time.perf_counter()
+    stages = Stages(bar, 4 + (measure_degree is not None) + 2 * integrals)
     model, field = field_of(system, map_name)
     e = poly.rational(eps)
     phi = maps.kahan(field, e)
     J = darboux.kahan_jacobian(field, phi, e)
+    stages.done("jacobian")
     num = darboux.factorise(J.numerator)
     den = darboux.factorise(J.denominator)
+    stages.done("factorisation")
     factors = num.as_json(phi.dim) + [
         {**f, "multiplicity": -f["multiplicity"]} for f in den.as_json(phi.dim)]
     c = darboux.square_root(J)
     basis = [] if c is None else darboux.darboux_polynomials(phi, c, degree)
+    stages.done("darboux")
     x0 = orbits.initial_points(phi.dim, seed=seed)
     orbit = orbits.orbit_summary(orbits.map_orbits(phi, x0, steps))
-    return {
+    stages.done("orbit relations")
+    result = {
         "system": system,
         "map": map_name,
         "eps": str(eps),
@@ -124,8 +180,70 @@ def analyse(system: str, map_name: str, degree: int, eps: Fraction,
         "darboux_basis": [str(D) for D in basis],
         "orbit_quadrics": orbit["count"],
         "gap": orbit["gap"],
-        "seconds": time.perf_counter() - t0,
     }
+    densities = []
+    if measure_degree is not None:
+        m = mi.measure(field, phi, e, measure_degree, seed=seed)
+        densities = m.basis
+        result["measure"] = m.as_json()
+        stages.done("measure")
+    if integrals:
+        families = free_constant_families(phi, num, degree, seed)
+        result["darboux_free_constant"] = [
+            {"cofactor": name, "kappa": str(f.kappa), "dimension": len(f.basis),
+             "basis": [str(D) for D in f.basis]} for name, f in families]
+        stages.done("darboux, constant free")
+        result["integrals"] = integrals_of(phi, [f for _, f in families], densities, seed)
+        stages.done("integrals")
+    if measure_degree is not None or integrals:
+        result["stages"] = stages.rows
+    result["seconds"] = time.perf_counter() - t0
+    return result
+
+
+def free_constant_families(phi, numerator_factors, degree: int, seed: int = 0) -> list:
+    """``(cofactor name, family)`` for the cofactors ``c = F / d^j`` (``F = 1`` or an
+    irreducible factor of the numerator of ``J``, ``j <= 3``) with the constant free."""
+    one = phi.ring.from_dict({(0,) * phi.ring.nvars(): 1})
+    d = phi.denominator
+    out = []
+    for F, label in [(one, "1"), *((f, f"F{state_degree(f, phi.dim)}")
+                                  for f, _ in numerator_factors.factors)]:
+        for j in range(MAX_DENOMINATOR_POWER + 1):
+            cof = darboux.RationalFunction(F, d**j)
+            for fam in mi.darboux_free_constant(phi, cof, degree, seed=seed):
+                if fam.basis and not (len(fam.basis) == 1 and fam.basis[0].total_degree() == 0):
+                    out.append((f"{label}/d^{j}", fam))
+    return out
+
+
+def state_degree(p, dim: int) -> int:
+    return maps.state_degree(p, dim)
+
+
+def integrals_of(phi, families: list, densities: list, seed: int = 0) -> dict:
+    """Integrals from every source (ratios within a Darboux family, two-point ratios on
+    the graph, ratios of measure densities), each conserved exactly at fresh rational
+    points; the functionally independent ones (greedy, simplest first) and their rank."""
+    candidates = []
+    for fam in families:
+        candidates += [mi.Integral(D, fam.basis[-1], "darboux") for D in fam.basis[:-1]]
+        # the orbit quadrics over the family's monomials, their coefficients interpolated
+        # on their own (an independent route to the same integrals)
+        if len(fam.basis) == 2 and max(D.total_degree() for D in fam.basis) == 2:
+            support = sorted({m for D in fam.basis for m in D.monoms()})
+            candidates += mi.hk_integrals(phi, support, 2, seed=seed)
+    candidates += mi.two_point_integrals(phi)
+    candidates += [mi.Integral(r, densities[-1], "measure") for r in densities[:-1]]
+    pts = mi.fresh_points(phi, mi.VERIFY_POINTS, seed + 11)
+    images = [phi(x) for x in pts]
+    for I in candidates:
+        if not mi.is_conserved(I, pts, images):
+            raise ArithmeticError(f"integral {I.numerator} / {I.denominator} is not conserved")
+    x = mi.fresh_points(phi, 1, seed + 13)[0]
+    chosen = mi.independent_subset(candidates, x)
+    return {"count": len(chosen), "rank": mi.jacobian_rank(chosen, x),
+            "functions": [I.as_json() for I in chosen]}
 
 
 def table(result: dict) -> str:
@@ -144,8 +262,31 @@ def table(result: dict) -> str:
     gap = "n/a" if result["gap"] is None else f"{result['gap']:.1f} decades"
     lines.append(f"  independent quadrics on each orbit: {result['orbit_quadrics']} "
                  f"(singular-value gap {gap})")
+    if "measure" in result:
+        m = result["measure"]
+        lines.append(f"  invariant measures dx/rho, deg rho <= {m['degree']}: dimension "
+                     f"{m['dimension']} (by degree: {m['dimensions']}); rho(phi x) = J(x) rho(x) "
+                     "exactly at fresh rational points")
+        lines.extend(f"    rho = {_short(b)}" for b in m["basis"])
+    if "integrals" in result:
+        for f in result["darboux_free_constant"]:
+            lines.append(f"  Darboux polynomials for c = kappa {f['cofactor']}, kappa = "
+                         f"{_short(f['kappa'], 40)}: dimension {f['dimension']}")
+            lines.extend(f"    {_short(D)}" for D in f["basis"])
+        ints = result["integrals"]
+        lines.append(f"  first integrals, exact at fresh rational points: {ints['count']} listed, "
+                     f"Jacobian rank {ints['rank']}")
+        lines.extend(f"    ({_short(f['numerator'], 60)}) / ({_short(f['denominator'], 60)})"
+                     for f in ints["functions"])
+    for name, st in result.get("stages", {}).items():
+        lines.append(f"  stage {name:24s} {st['seconds']:8.2f} s, peak RSS "
+                     f"{st['peak_rss_mb']:.0f} MB")
     lines.append(f"  {result['seconds']:.2f} s")
     return "\n".join(lines)
+
+
+def _short(text: str, width: int = 110) -> str:
+    return text if len(text) <= width else text[: width - 3] + "..."
 
 
 def two_point_lines(system: str, map_name: str, eps: Fraction, steps: int = 2000,
@@ -184,11 +325,14 @@ def two_point_lines(system: str, map_name: str, eps: Fraction, steps: int = 2000
 
 def run(args) -> int:
     system, map_name, degree, eps = parse(args.system, args.map, args.degree, args.eps)
+    measure_degree = parse_measure_degree(args.measure_degree)
     if args.json:
         check_writable(args.json, "--json")
     # everything is computed before anything is printed or written: a failure leaves
     # neither a partial table on stdout nor a JSON document
-    result = analyse(system, map_name, degree, eps)
+    with Progress(label="map-invariants", enabled=not args.no_progress, unit="stages") as bar:
+        result = analyse(system, map_name, degree, eps, measure_degree=measure_degree,
+                         integrals=args.integrals, bar=bar)
     lines = two_point_lines(system, map_name, eps)
     print(table(result), file=sys.stdout)
     print("\n".join(lines), file=sys.stdout)
