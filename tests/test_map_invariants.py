@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import integrators
-from invariants import darboux, maps, orbits, poly, two_point
+from invariants import darboux, map_invariants, maps, orbits, poly, two_point
 from models import ClebschSystem, EulerTop, euler_top
 from plugin import cli, cli_map_invariants
 
@@ -586,3 +586,226 @@ def test_cli_prints_nothing_when_a_late_step_fails(tmp_path, capsys, monkeypatch
     assert cli.main(["map-invariants", "--json", str(out)]) == 1
     captured = capsys.readouterr()
     assert captured.out == "" and "no reconstruction" in captured.err and not out.exists()
+
+
+# -- invariant measures, Darboux polynomials with the constant free, integrals ----------
+
+
+def _parse(text, R):
+    """A polynomial from the JSON's string form (``*``, ``^``, rational coefficients),
+    read with exact rationals: an independent reading of what the CLI wrote."""
+    import re
+    expr = re.sub(r"(?<![\^\w])(\d+)", r"Q(\1)", text).replace("^", "**")
+    env = dict(zip(R.names(), R.gens()))
+    env["Q"] = lambda k: darboux.flint.fmpq(int(k))
+    return R.from_dict({(0,) * R.nvars(): 0}) + eval(expr, {"__builtins__": {}}, env)
+
+
+@pytest.fixture(scope="module", params=["X", "Y"])
+def clebsch_map(request):
+    c = ClebschSystem()
+    F = c.exact_X if request.param == "X" else c.exact_Y
+    phi = maps.kahan(F, EPS)
+    return request.param, F, phi
+
+
+@pytest.fixture(scope="module")
+def measures(clebsch_map):
+    name, F, phi = clebsch_map
+    return map_invariants.measure(F, phi, EPS, 6)
+
+
+def test_measure_densities_are_exact_at_fresh_points(clebsch_map, measures):
+    """rho(phi x) = J(x) rho(x) exactly over Q at fresh rational points, J from the exact
+    derivatives of phi there (not the closed form the search used mod p). Recorded
+    finding: no density of degree <= 5, a two-dimensional space in degree 6."""
+    _, _, phi = clebsch_map
+    assert measures.dimensions == [0, 0, 0, 0, 0, 0, 2]
+    pts = orbits.sample_points(6, 4, seed=77, size=9)
+    for rho in measures.basis:
+        assert map_invariants.is_measure_density(phi, rho, pts)
+    # a density is not an arbitrary polynomial: 1 and a perturbed density fail
+    one = phi.ring.from_dict({(0,) * 6: 1})
+    assert not map_invariants.is_measure_density(phi, one, pts[:1])
+    assert not map_invariants.is_measure_density(phi, measures.basis[0] + one, pts[:1])
+
+
+def test_euler_measure_degree_4_is_the_products_of_the_paper_quadrics():
+    """Sec. 5.1: dx / (D_i D_j) are invariant; in degree <= 4 the densities are exactly
+    the six products of D1, D2, D3 (typed in from the paper), nothing else."""
+    top = EulerTop(("1", "2", "4"))
+    phi = maps.kahan(top.exact_X, EPS)
+    m = map_invariants.measure(top.exact_X, phi, EPS, 4)
+    assert m.dimensions == [0, 0, 0, 0, 6]
+    D = paper_D(*phi.ring.gens(), *exact_b(top), EPS)[:3]
+    products = [D[i] * D[j] for i in range(3) for j in range(i, 3)]
+    mons = sorted({e for q in [*m.basis, *products] for e in q.monoms()})
+
+    def vec(q):
+        return [q.coefficient(q.monoms().index(e)) if e in q.monoms() else 0 for e in mons]
+
+    rank = darboux.flint.fmpq_mat([vec(q) for q in m.basis]).rank()
+    assert rank == 6 == darboux.flint.fmpq_mat([vec(q) for q in [*m.basis, *products]]).rank()
+
+
+def test_darboux_quadrics_need_the_free_constant(phi_y_darboux):
+    """phi_Y, c = F8 / d^2 (F8 the degree-8 factor of J as FLINT normalises it): with the
+    constant fixed at 1 no quadric is a Darboux polynomial; with it free a plane of them
+    has kappa = 1 / F8(0), as it must: phi(0) = 0 and D(0) != 0 give kappa c(0) = 1.
+    Each D satisfies D(phi x) = kappa c(x) D(x) as a polynomial identity."""
+    phi, F8 = phi_y_darboux
+    assert F8.total_degree() == 8
+    cof = darboux.RationalFunction(F8, phi.denominator**2)
+    assert darboux.darboux_polynomials(phi, cof, 2) == []
+    fams = map_invariants.darboux_free_constant(phi, cof, 2)
+    assert len(fams) == 1 and len(fams[0].basis) == 2
+    zero = [0] * 6
+    assert fams[0].kappa == 1 / F8(*zero)
+    for D in fams[0].basis:
+        assert D(*zero) != 0
+        num, den = phi.pullback(D)
+        assert den == phi.denominator**2 and num == fams[0].kappa * F8 * D
+
+
+#: the monomials of the Darboux quadrics (D1, D2 of c = kappa F/d^2): 1, p_i^2 and, for phi_X,
+#: M_i^2 (Petrera-Pfadler-Suris' sub-basis of the Hirota-Kimura basis for phi_Y)
+HK_SUPPORT = {"X": [(0,) * 6, *[tuple(2 * int(k == i) for k in range(6)) for i in range(6)]],
+              "Y": [(0,) * 6, *[tuple(2 * int(k == i) for k in range(6)) for i in range(3)]]}
+
+
+@pytest.fixture(scope="module")
+def integrals(clebsch_map, measures):
+    """One integral from the orbit quadrics (no Jacobian needed), one from the measure."""
+    name, _, phi = clebsch_map
+    hk = map_invariants.hk_integrals(phi, HK_SUPPORT[name], 2)
+    rho1, rho2 = measures.basis
+    return {"hk": hk, "measure": map_invariants.Integral(rho1, rho2, "measure")}
+
+
+@pytest.fixture(scope="module")
+def phi_y_darboux():
+    c = ClebschSystem()
+    phi = maps.kahan(c.exact_Y, EPS)
+    J = darboux.kahan_jacobian(c.exact_Y, phi, EPS)
+    F8 = darboux.factorise(J.numerator).factors[0][0]
+    return phi, F8
+
+
+def test_integrals_exact_and_rank(clebsch_map, integrals):
+    """The orbit-quadric coefficients and rho1/rho2 (measure densities) are conserved
+    exactly over Q at fresh rational points; the quadric's coefficients are one function
+    (rank 1), with rho1/rho2 the Jacobian rank is 2 exactly, and 2 by central differences
+    in floating point (an independent evaluation)."""
+    _, _, phi = clebsch_map
+    pts = map_invariants.fresh_points(phi, 4, seed=123)
+    for I in [*integrals["hk"], integrals["measure"]]:
+        assert map_invariants.is_conserved(I, pts, phi=phi)
+    x = pts[0]
+    assert map_invariants.jacobian_rank(integrals["hk"], x) == 1
+    Is = [integrals["hk"][0], integrals["measure"]]
+    assert map_invariants.jacobian_rank(Is, x) == 2
+    ev = [poly.evaluator([I.numerator, I.denominator], 6) for I in Is]
+    xf = np.array([float(poly.to_fraction(v)) for v in x])
+    rows = []
+    for f in ev:
+        g = []
+        for k in range(6):
+            dx = np.zeros(6)
+            dx[k] = 1e-6
+            a, b = f(xf + dx), f(xf - dx)
+            g.append((a[0] / a[1] - b[0] / b[1]) / 2e-6)
+        rows.append(g)
+    s = np.linalg.svd(np.array(rows), compute_uv=False)
+    assert s[1] / s[0] > 1e-6
+
+
+def test_orbit_quadric_coefficients_are_the_darboux_integral(phi_y_darboux):
+    """Two independent routes to one integral of phi_Y: the Darboux quadrics D1, D2 of
+    c = kappa F8/d^2 and the unique orbit quadric over their monomials, its normalised
+    coefficients interpolated mod p; together they have Jacobian rank 1."""
+    phi, F8 = phi_y_darboux
+    fam, = map_invariants.darboux_free_constant(
+        phi, darboux.RationalFunction(F8, phi.denominator**2), 2)
+    D1, D2 = fam.basis
+    support = sorted({m for D in fam.basis for m in D.monoms()})
+    assert support == sorted(HK_SUPPORT["Y"])
+    hk = map_invariants.hk_integrals(phi, support, 2)
+    pts = map_invariants.fresh_points(phi, 3, seed=321)
+    I = map_invariants.Integral(D1, D2, "darboux")
+    assert map_invariants.is_conserved(I, pts, phi=phi)
+    assert map_invariants.jacobian_rank([I, *hk], pts[0]) == 1
+
+
+def test_integrals_on_native_float_orbits(clebsch_map, integrals):
+    """Along floating-point orbits of 10^5 steps of the native Kahan integrator (h = 2 eps;
+    not the exact map's evaluator) both integrals stay constant to 1e-10 relative."""
+    name, _, _ = clebsch_map
+    c = ClebschSystem()
+    x0 = np.array([[0.3, -0.5, 0.7, 0.2, 0.9, -0.4], [-0.6, 0.4, 0.2, -0.8, 0.1, 0.5]])
+    orbit = integrators.integrate(c, x0, 2 * float(EPS), 100_000,
+                                  "kahan" if name == "X" else "kahan-y", record_every=100)
+    for key, I in (("hk", integrals["hk"][0]), ("measure", integrals["measure"])):
+        num, den = poly.evaluator([I.numerator, I.denominator], 6)(orbit).transpose(2, 0, 1)
+        v = num / den
+        assert np.all(np.isfinite(v))
+        assert np.max(np.abs(v - v[0]) / np.abs(v[0])) < 1e-10, key
+
+
+def test_hk_subbasis_and_line_degrees_of_phi_y():
+    """Petrera-Pfadler-Suris' basis (1, p1^2, p2^2, p3^2): every orbit of phi_Y lies on one
+    quadric over it, and its coefficients have degree 2 along a line (they are D1/D2);
+    the full basis (1, p_i^2, p_i M_i, M_i^2) carries 4 quadrics per orbit, whose echelon
+    coefficients have degree 20 along a line (recorded; see the reproduction page)."""
+    phi = maps.kahan(ClebschSystem().exact_Y, EPS)
+    e = [(0,) * 6, (2, 0, 0, 0, 0, 0), (0, 2, 0, 0, 0, 0), (0, 0, 2, 0, 0, 0)]
+    assert map_invariants.hk_subbases(phi, e, 4) == [tuple(e)]
+    assert map_invariants.line_degrees(phi, e) == [2, 2, 2]
+
+
+def test_commutation_of_phi_x_and_phi_y():
+    """phi_X and phi_Y do not commute (exact at a rational point), although X and Y do."""
+    c = ClebschSystem()
+    px, py = maps.kahan(c.exact_X, EPS), maps.kahan(c.exact_Y, EPS)
+    x = [poly.rational(v) for v in ("1/2", "-1", "1/3", "2", "1/5", "-1/2")]
+    assert not map_invariants.commute_at(px, py, [x])
+    assert map_invariants.commute_at(px, px, [x])
+
+
+@pytest.mark.parametrize("argv, flag", [
+    (["--measure-degree", "9"], "--measure-degree"), (["--measure-degree", "-1"],
+                                                      "--measure-degree"),
+    (["--measure-degree", "six"], "--measure-degree"),
+    (["--system", "euler", "--map", "kahan-xy"], "--map")])
+def test_cli_bad_measure_degree(tmp_path, capsys, argv, flag):
+    out = tmp_path / "bad.json"
+    assert cli.main(["map-invariants", *argv, "--json", str(out)]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip()
+    assert len(err.splitlines()) == 1 and flag in err and argv[-1] in err
+    assert captured.out == "" and not out.exists()
+
+
+def test_cli_measure_and_integrals_json(tmp_path):
+    """The JSON keys of the contract (Euler top: the Clebsch maps take a minute, their
+    results are tested through the library above); the strings read back independently
+    as polynomials that satisfy the defining identities exactly."""
+    out = tmp_path / "e.json"
+    assert cli.main(["map-invariants", "--system", "euler", "--measure-degree", "4",
+                     "--integrals", "--no-progress", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert list(data["measure"])[:3] == ["degree", "dimension", "basis"]
+    assert data["measure"]["degree"] == 4 and data["measure"]["dimension"] == 6
+    assert data["darboux_dimension"] == 3
+    ints = data["integrals"]
+    assert list(ints) == ["count", "rank", "functions"]
+    assert ints["count"] == ints["rank"] == 2
+    phi = maps.kahan(EulerTop().exact_X, EPS)
+    pts = map_invariants.fresh_points(phi, 3, seed=5)
+    for f in ints["functions"]:
+        assert list(f) == ["numerator", "denominator"]
+        I = map_invariants.Integral(_parse(f["numerator"], phi.ring),
+                                    _parse(f["denominator"], phi.ring), "json")
+        assert map_invariants.is_conserved(I, pts, phi=phi)
+    for rho in data["measure"]["basis"]:
+        assert map_invariants.is_measure_density(phi, _parse(rho, phi.ring), pts)
+    assert set(data["stages"]) >= {"jacobian", "factorisation", "measure", "integrals"}
