@@ -310,8 +310,10 @@ def hk_subbases(phi: RationalMap, support: Sequence[tuple], max_size: int,
 
 def line_degrees(phi: RationalMap, S: Sequence[tuple], seed: int = 0,
                  p: int = two_point.PRIME, max_degree: int = 40) -> list[int]:
-    """For each normalised coefficient of the quadric over ``S``: ``max(deg N, deg D)``
-    of the coefficient restricted to a random line, exactly mod p (0 for a constant)."""
+    """For each normalised coefficient of the quadric over ``S`` (the first row of the
+    echelon basis when the orbits lie on several): ``max(deg N, deg D)`` of the
+    coefficient restricted to a random line, exactly mod p (0 for a constant; the pivot
+    is left out)."""
     fp = _ModularMap(phi, p)
     rng = random.Random(seed)
     a, b = _sample(rng, phi.dim, p), _sample(rng, phi.dim, p)

@@ -1,11 +1,14 @@
 """``clebsch bench --only maps``: the Kahan-map invariants, timed.
 
 Euler-top analysis end to end; the orbit-relation search for the Clebsch maps;
-the exact Jacobian of ``phi_X`` and how far its factorisation over Q gets.
+the exact Jacobian of ``phi_X`` and how far its factorisation over Q gets; and (not
+``--quick``) each Clebsch map end to end with the measure to degree 6 and the integrals,
+stage by stage, each map in a fresh process so that its peak memory is its own.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import time
 from fractions import Fraction
 
@@ -47,7 +50,25 @@ def run(args) -> dict:
         out["phi_x_numerator_factors"] = [[int(q.total_degree()), int(m), len(q.monoms())]
                                           for q, m in f.factors]
         out["phi_x_peak_rss_mb"] = f.peak_rss_mb
+        for name in ("kahan-x", "kahan-y"):
+            out[f"{name}_full"] = _full_in_fresh_process(name)
     return {"maps": out}
+
+
+def _full(name: str) -> dict:
+    t = time.perf_counter()
+    r = cmi.analyse("clebsch", name, 2, EPS, measure_degree=6, integrals=True)
+    cmi.two_point_lines("clebsch", name, EPS)
+    r["stages"]["two-point ratios"] = {"seconds": time.perf_counter() - t - r["seconds"],
+                                       "peak_rss_mb": darboux.peak_rss_mb()}
+    return {"seconds": time.perf_counter() - t, "stages": r["stages"],
+            "measure_dimension": r["measure"]["dimension"],
+            "integrals_rank": r["integrals"]["rank"]}
+
+
+def _full_in_fresh_process(name: str) -> dict:
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        return pool.apply(_full, (name,))
 
 
 def table(result: dict) -> str:
