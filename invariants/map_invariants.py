@@ -26,6 +26,7 @@ derivatives, ``darboux.jacobian_at``).
 
 from __future__ import annotations
 
+import math
 import random
 import time
 from collections.abc import Sequence
@@ -349,21 +350,43 @@ class Integral:
         return {"numerator": str(self.numerator), "denominator": str(self.denominator)}
 
 
+def _character(group: Sequence[tuple], *monomials: tuple) -> tuple:
+    return tuple(math.prod(g[k] ** e for m in monomials for k, e in enumerate(m))
+                 for g in group)
+
+
+def characters(group: Sequence[tuple], exps: Sequence[tuple]) -> dict:
+    """The monomials grouped by their character under a group of sign changes
+    (``solver.sign_symmetries``), the trivial character first."""
+    out: dict = {}
+    for m in exps:
+        out.setdefault(_character(group, m), []).append(m)
+    trivial = (1,) * len(group)
+    return dict(sorted(out.items(), key=lambda kv: kv[0] != trivial))
+
+
 def hk_integrals(phi: RationalMap, S: Sequence[tuple], degree: int, seed: int = 0,
-                 max_primes: int = 16) -> list[Integral]:
+                 max_primes: int = 16, group: Sequence[tuple] | None = None,
+                 coefficients: Sequence[int] | None = None) -> list[Integral]:
     """The normalised coefficients of the unique quadric over ``S`` through each orbit,
     as exact rational functions with numerator and denominator of degree <= ``degree``
-    (undetermined coefficients mod p, lifted, and conserved exactly at fresh points)."""
+    (undetermined coefficients mod p, lifted, and conserved exactly at fresh points).
+
+    ``group``: sign changes commuting with ``phi``. The coefficients are invariant under
+    them, so their numerator and denominator share one character: each character is
+    tried alone (trivial first), a system 1/|group| the size. ``coefficients``: the
+    indices into ``S`` to interpolate (default: every non-constant one)."""
     n = phi.dim
     exps = [m for k in range(degree, -1, -1) for m in poly.monomials(n, k)]
-    ncols = len(exps)
+    classes = characters(group, exps) if group else {(): exps}
     S = list(S)
+    need = 2 * max(len(v) for v in classes.values()) + EXTRA_ROWS
 
     def run(p):
         fp = _ModularMap(phi, p)
         rng = random.Random(seed)
         xs, vals = [], []
-        while len(xs) < 2 * ncols + EXTRA_ROWS:
+        while len(xs) < need:
             x = _sample(rng, n, p)
             try:
                 K = _orbit_quadric(fp, x, S, len(S) + 8)
@@ -374,24 +397,39 @@ def hk_integrals(phi: RationalMap, S: Sequence[tuple], degree: int, seed: int = 
             xs.append(monomial_values(x, exps, p))
             vals.append(K[0])
         piv = two_point._pivots([vals[0]])[0]
-        out, cols = [], []
-        for j in range(len(S)):
+        index = {m: i for i, m in enumerate(exps)}
+        out, found = [], []
+        for j in coefficients if coefficients is not None else range(len(S)):
             if j == piv or all(v[j] == vals[0][j] for v in vals):
                 continue  # the pivot and constant coefficients
-            rows = [m + [-v[j] * c % p for c in m] for m, v in zip(xs, vals)]
-            K = _echelon(_null(rows, 2 * ncols, p), p)
-            if len(K) == 1:
-                out.append(K[0])
-                cols.append(j)
-        key = (piv, tuple(cols), tuple(tuple(two_point._pivots([v])) for v in out))
+            # c_j / c_pivot transforms as m_j / m_pivot: the numerator's character is
+            # the denominator's times that of m_j m_pivot
+            shift = _character(group, S[j], S[piv]) if group else ()
+            for chi, mons in classes.items():
+                top = classes.get(tuple(a * b for a, b in zip(chi, shift)), [])
+                cols_n, cols_d = [index[m] for m in top], [index[m] for m in mons]
+                rows = [[m[c] for c in cols_n] + [-v[j] * m[c] % p for c in cols_d]
+                        for m, v in zip(xs, vals)]
+                K = _echelon(_null(rows, len(cols_n) + len(cols_d), p), p)
+                if len(K) == 1:
+                    out.append(K[0])
+                    found.append((j, chi, shift, tuple(two_point._pivots(K))))
+                    break
+        key = (piv, tuple(found))
         return key, key, out
 
     pts = fresh_points(phi, VERIFY_POINTS, seed + 3)
     images = [phi(x) for x in pts]
+    name = "hk:" + " ".join(_monomial_name(m) for m in S)
 
     def lift(key, lifted):
-        return [Integral(to_poly(phi.ring, exps, v[:ncols]), to_poly(phi.ring, exps, v[ncols:]),
-                         "hk:" + " ".join(_monomial_name(m) for m in S)) for v in lifted]
+        ints = []
+        for (_, chi, shift, _), v in zip(key[1], lifted):
+            mons = classes[chi]
+            top = classes.get(tuple(a * b for a, b in zip(chi, shift)), [])
+            ints.append(Integral(to_poly(phi.ring, top, v[:len(top)]),
+                                 to_poly(phi.ring, mons, v[len(top):]), name))
+        return ints
 
     def accept(ints):
         return all(is_conserved(I, pts, images) for I in ints)
