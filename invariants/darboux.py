@@ -163,7 +163,16 @@ class Factorisation:
 
 
 def peak_rss_mb() -> float:
-    """Peak resident memory of this process so far (Linux reports KiB)."""
+    """Peak resident memory of this process so far, in MiB: the high-water mark of its
+    own address space (``VmHWM``; ``ru_maxrss`` survives ``exec``, so a spawned worker
+    would report its parent's peak), ``ru_maxrss`` where ``/proc`` is missing."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 

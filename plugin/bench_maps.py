@@ -21,6 +21,9 @@ EPS = Fraction(1, 10)
 def run(args) -> dict:
     quick = getattr(args, "quick", False)
     out: dict = {}
+    if not quick:  # first: each in a fresh process, its peak memory its own
+        for name in ("kahan-x", "kahan-y"):
+            out[f"{name}_full"] = _full_in_fresh_process(name)
     t = time.perf_counter()
     euler = cmi.analyse("euler", "kahan", 2, EPS)
     out["euler_end_to_end_s"] = time.perf_counter() - t
@@ -50,8 +53,6 @@ def run(args) -> dict:
         out["phi_x_numerator_factors"] = [[int(q.total_degree()), int(m), len(q.monoms())]
                                           for q, m in f.factors]
         out["phi_x_peak_rss_mb"] = f.peak_rss_mb
-        for name in ("kahan-x", "kahan-y"):
-            out[f"{name}_full"] = _full_in_fresh_process(name)
     return {"maps": out}
 
 
@@ -86,4 +87,14 @@ def table(result: dict) -> str:
         facs = ", ".join(f"deg {d} (x{m}, {t} terms)" for d, m, t in r["phi_x_numerator_factors"])
         lines.append(f"  phi_X numerator factored        {r['phi_x_factor_s']:8.2f} s: {facs}; "
                      f"peak RSS {r['phi_x_peak_rss_mb']:.0f} MB")
+    for name in ("kahan-x", "kahan-y"):
+        full = r.get(f"{name}_full")
+        if full is None:
+            continue
+        peak = max(st["peak_rss_mb"] for st in full["stages"].values())
+        lines.append(f"  {name} end to end (J, factors, measure deg 6, integrals) "
+                     f"{full['seconds']:7.2f} s, peak RSS {peak:.0f} MB; measure dimension "
+                     f"{full['measure_dimension']}, integral rank {full['integrals_rank']}")
+        lines.extend(f"      {stage:24s} {st['seconds']:8.2f} s  peak RSS so far "
+                     f"{st['peak_rss_mb']:6.0f} MB" for stage, st in full["stages"].items())
     return "\n".join(lines)
