@@ -309,12 +309,33 @@ def hk_subbases(phi: RationalMap, support: Sequence[tuple], max_size: int,
     return minimal
 
 
+def block_subbases(phi: RationalMap, blocks: Sequence[Sequence[tuple]], seed: int = 0,
+                   p: int = two_point.PRIME) -> list[tuple]:
+    """Unions of ``blocks`` of monomials (e.g. ``{1}, {p_i^2}, {p_i M_i}, {M_i^2}``) on
+    which every orbit lies on exactly one quadric (two random points mod p), minimal
+    ones only, smallest first."""
+    import itertools
+
+    fp = _ModularMap(phi, p)
+    rng = random.Random(seed)
+    xs = [_sample(rng, phi.dim, p) for _ in range(2)]
+    found: list = []
+    for r in range(1, len(blocks) + 1):
+        for combo in itertools.combinations(range(len(blocks)), r):
+            if any(set(f) <= set(combo) for f, _ in found):
+                continue
+            S = tuple(m for k in combo for m in blocks[k])
+            if all(len(_orbit_quadric(fp, x, list(S), len(S) + 8)) == 1 for x in xs):
+                found.append((combo, S))
+    return [S for _, S in found]
+
+
 def line_degrees(phi: RationalMap, S: Sequence[tuple], seed: int = 0,
                  p: int = two_point.PRIME, max_degree: int = 40) -> list[int]:
     """For each normalised coefficient of the quadric over ``S`` (the first row of the
     echelon basis when the orbits lie on several): ``max(deg N, deg D)`` of the
-    coefficient restricted to a random line, exactly mod p (0 for a constant; the pivot
-    is left out)."""
+    coefficient restricted to a random line, exactly mod p (0 for a constant, the pivot
+    included; -1 above ``max_degree``)."""
     fp = _ModularMap(phi, p)
     rng = random.Random(seed)
     a, b = _sample(rng, phi.dim, p), _sample(rng, phi.dim, p)
@@ -324,7 +345,8 @@ def line_degrees(phi: RationalMap, S: Sequence[tuple], seed: int = 0,
     out = []
     for j in range(len(S)):
         if vals[0][j] == 1 and all(v[j] == 1 for v in vals):
-            continue  # the pivot
+            out.append(0)  # the pivot, or a coefficient equal to it
+            continue
         for k in range(max_degree + 1):
             rows = [[pow(t, i, p) for i in range(k + 1)] + [-v[j] * pow(t, i, p) % p
                                                            for i in range(k + 1)]

@@ -15,7 +15,7 @@ import sys
 import time
 from fractions import Fraction
 
-from invariants import darboux, maps, orbits, poly, two_point
+from invariants import darboux, maps, orbits, poly, solver, two_point
 from invariants import map_invariants as mi
 from models import ClebschSystem, EulerTop
 from plugin.output import check_writable, write_json
@@ -29,6 +29,13 @@ MAX_DEGREE = 6
 MAX_MEASURE_DEGREE = 8
 #: the cofactors c = F / d^j of the free-constant Darboux search: j <= this
 MAX_DENOMINATOR_POWER = 3
+#: orbit-quadric coefficients are interpolated up to this degree (numerator and
+#: denominator, in 6 variables, one character of the sign group at a time)
+MAX_HK_DEGREE = 10
+#: the blocks of the Hirota-Kimura basis 1, p_i^2, p_i M_i, M_i^2 of the Clebsch maps
+CLEBSCH_BLOCKS = ([(0,) * 6], [tuple(2 * (k == i) for k in range(6)) for i in range(3)],
+                  [tuple(int(k in (i, i + 3)) for k in range(6)) for i in range(3)],
+                  [tuple(2 * (k == i) for k in range(6)) for i in range(3, 6)])
 DEFAULT_EPS = "1/10"
 #: most decimal digits of eps's numerator and denominator, by system: the Clebsch
 #: Jacobian (degree 30, ~20000 terms) is factorised over Q, which takes minutes at 17
@@ -193,7 +200,8 @@ def analyse(system: str, map_name: str, degree: int, eps: Fraction,
             {"cofactor": name, "kappa": str(f.kappa), "dimension": len(f.basis),
              "basis": [str(D) for D in f.basis]} for name, f in families]
         stages.done("darboux, constant free")
-        result["integrals"] = integrals_of(phi, [f for _, f in families], densities, seed)
+        result["integrals"] = integrals_of(phi, field, [f for _, f in families], densities,
+                                           seed)
         stages.done("integrals")
     if measure_degree is not None or integrals:
         result["stages"] = stages.rows
@@ -221,7 +229,45 @@ def state_degree(p, dim: int) -> int:
     return maps.state_degree(p, dim)
 
 
-def integrals_of(phi, families: list, densities: list, seed: int = 0) -> dict:
+def orbit_quadric_integrals(phi, field, known: list, densities: list, seed: int = 0) -> list:
+    """Integrals of a Clebsch map from its orbit quadrics: the sub-bases of size 7 of the
+    Hirota-Kimura basis ``1, p_i^2, p_i M_i, M_i^2`` (and the unions of its blocks) with
+    one quadric per orbit; per sub-basis, a coefficient of lowest degree along a random
+    line, interpolated when that degree is <= MAX_HK_DEGREE; lowest degrees first, until
+    the Jacobian rank (with ``known`` and the measure ratio) is 4."""
+    import itertools
+
+    basis = [m for block in CLEBSCH_BLOCKS for m in block]
+    subsets = list(mi.block_subbases(phi, CLEBSCH_BLOCKS, seed=seed))
+    subsets += [S for S in itertools.combinations(basis, 7) if S not in subsets]
+    fp = two_point._ModularMap(phi, two_point.PRIME)
+    x = [7 * k + 3 for k in range(6)]
+    subsets = [S for S in subsets if len(mi._orbit_quadric(fp, x, list(S), 15)) == 1]
+    ranked = []
+    for S in subsets:
+        degs = mi.line_degrees(phi, S, seed=seed, max_degree=MAX_HK_DEGREE)
+        low = [(d, j) for j, d in enumerate(degs) if d > 0]
+        if low:
+            ranked.append((*min(low), S))
+    ranked.sort(key=lambda r: (r[0], len(r[2])))
+    group = solver.sign_symmetries([field], 6)
+    measure = [mi.Integral(r, densities[-1], "measure") for r in densities[:-1]]
+    base = [*known, *measure]
+    point = mi.fresh_points(phi, 1, seed + 17)[0]
+    rank = mi.jacobian_rank(base, point)
+    found = []
+    for degree, j, S in ranked:
+        if rank >= 4:
+            break
+        new = mi.hk_integrals(phi, S, degree, seed=seed, group=group, coefficients=[j])
+        r = mi.jacobian_rank([*base, *found, *new], point)
+        if r > rank:
+            found += new
+            rank = r
+    return found
+
+
+def integrals_of(phi, field, families: list, densities: list, seed: int = 0) -> dict:
     """Integrals from every source (ratios within a Darboux family, two-point ratios on
     the graph, ratios of measure densities), each conserved exactly at fresh rational
     points; the functionally independent ones (greedy, simplest first) and their rank."""
@@ -233,6 +279,8 @@ def integrals_of(phi, families: list, densities: list, seed: int = 0) -> dict:
         if len(fam.basis) == 2 and max(D.total_degree() for D in fam.basis) == 2:
             support = sorted({m for D in fam.basis for m in D.monoms()})
             candidates += mi.hk_integrals(phi, support, 2, seed=seed)
+    if phi.dim == 6:
+        candidates += orbit_quadric_integrals(phi, field, candidates, densities, seed)
     candidates += mi.two_point_integrals(phi)
     candidates += [mi.Integral(r, densities[-1], "measure") for r in densities[:-1]]
     pts = mi.fresh_points(phi, mi.VERIFY_POINTS, seed + 11)

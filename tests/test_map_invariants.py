@@ -7,12 +7,13 @@ linear systems, DOP853 orbits)."""
 
 import json
 from fractions import Fraction
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import integrators
-from invariants import darboux, map_invariants, maps, orbits, poly, two_point
+from invariants import darboux, map_invariants, maps, orbits, poly, solver, two_point
 from models import ClebschSystem, EulerTop, euler_top
 from plugin import cli, cli_map_invariants
 
@@ -759,7 +760,7 @@ def test_hk_subbasis_and_line_degrees_of_phi_y():
     phi = maps.kahan(ClebschSystem().exact_Y, EPS)
     e = [(0,) * 6, (2, 0, 0, 0, 0, 0), (0, 2, 0, 0, 0, 0), (0, 0, 2, 0, 0, 0)]
     assert map_invariants.hk_subbases(phi, e, 4) == [tuple(e)]
-    assert map_invariants.line_degrees(phi, e) == [2, 2, 2]
+    assert map_invariants.line_degrees(phi, e) == [0, 2, 2, 2]
 
 
 def test_commutation_of_phi_x_and_phi_y():
@@ -809,3 +810,53 @@ def test_cli_measure_and_integrals_json(tmp_path):
     for rho in data["measure"]["basis"]:
         assert map_invariants.is_measure_density(phi, _parse(rho, phi.ring), pts)
     assert set(data["stages"]) >= {"jacobian", "factorisation", "measure", "integrals"}
+
+
+def test_phi_y_third_integral_from_the_p_block_subbasis():
+    """Every orbit of phi_Y lies on one quadric over p_i^2, p_i M_i (Petrera-Pfadler-
+    Suris' second sub-basis); its p1 M1 coefficient, interpolated in one character of the
+    sign group at a time, is a ratio of degree-8 polynomials, conserved exactly, and
+    independent of D1/D2 and rho1/rho2 (Jacobian rank 3)."""
+    c = ClebschSystem()
+    phi = maps.kahan(c.exact_Y, EPS)
+    e = [tuple(2 * (k == i) for k in range(6)) for i in range(3)]
+    e += [tuple(int(k in (i, i + 3)) for k in range(6)) for i in range(3)]
+    assert map_invariants.line_degrees(phi, e) == [0, 0, 0, 8, 8, 8]
+    group = solver.sign_symmetries([c.exact_Y], 6)
+    I, = map_invariants.hk_integrals(phi, e, 8, group=group, coefficients=[3])
+    assert I.numerator.total_degree() == I.denominator.total_degree() == 8
+    pts = map_invariants.fresh_points(phi, 4, seed=99)
+    assert map_invariants.is_conserved(I, pts, phi=phi)
+    hk = map_invariants.hk_integrals(phi, HK_SUPPORT["Y"], 2)
+    m = map_invariants.measure(c.exact_Y, phi, EPS, 6)
+    rho = map_invariants.Integral(*m.basis, "measure")
+    assert map_invariants.jacobian_rank([hk[0], rho], pts[0]) == 2
+    assert map_invariants.jacobian_rank([hk[0], rho, I], pts[0]) == 3
+
+
+DATA = Path(__file__).resolve().parent / "data"
+
+
+def test_phi_y_four_integrals_recorded():
+    """The four integrals `clebsch map-invariants --system clebsch --map kahan-y
+    --measure-degree 6 --integrals` finds (three minutes; recorded in tests/data), read
+    back from their strings: each conserved exactly at fresh rational points, Jacobian
+    rank 4 exactly and in floating point, and constant to 1e-10 along native orbits."""
+    data = json.loads((DATA / "kahan_y_integrals.json").read_text())
+    assert data["eps"] == "1/10" and data["integrals"]["rank"] == 4
+    c = ClebschSystem()
+    phi = maps.kahan(c.exact_Y, EPS)
+    Is = [map_invariants.Integral(_parse(f["numerator"], phi.ring),
+                                  _parse(f["denominator"], phi.ring), "recorded")
+          for f in data["integrals"]["functions"]]
+    pts = map_invariants.fresh_points(phi, 3, seed=2027)
+    for I in Is:
+        assert map_invariants.is_conserved(I, pts, phi=phi)
+    assert map_invariants.jacobian_rank(Is, pts[0]) == 4
+    x0 = np.array([[0.3, -0.5, 0.7, 0.2, 0.9, -0.4]])
+    orbit = integrators.integrate(c, x0, 2 * float(EPS), 100_000, "kahan-y",
+                                  record_every=1000)
+    for I in Is:
+        num, den = poly.evaluator([I.numerator, I.denominator], 6)(orbit).transpose(2, 0, 1)
+        v = num / den
+        assert np.max(np.abs(v - v[0]) / np.abs(v[0])) < 1e-10
