@@ -359,6 +359,57 @@ def line_degrees(phi: RationalMap, S: Sequence[tuple], seed: int = 0,
     return out
 
 
+def coefficient_gradient(phi: RationalMap, S: Sequence[tuple], j: int, x, h: float = 1e-5,
+                         steps: int = 40):
+    """Floating-point gradient at ``x`` of the ``j``-th coefficient of the quadric over
+    ``S`` through the orbit (normalised by the largest one at ``x``), by central
+    differences: a cheap filter that tells whether interpolating it can add to the rank
+    (the rank reported is always the exact one)."""
+    import numpy as np
+
+    from invariants.orbits import map_orbits
+
+    exps = np.array(S)
+
+    def coeffs(z):
+        orbit = map_orbits(phi, z[None], steps)[:, 0]
+        V = np.prod(orbit[:, None, :] ** exps, axis=-1)
+        scale = np.linalg.norm(V, axis=0)
+        v = np.linalg.svd(V / scale)[2][-1] / scale
+        return v
+
+    x = np.asarray(x, dtype=float)
+    v0 = coeffs(x)
+    piv = int(np.argmax(np.abs(v0)))
+    grad = []
+    for k in range(len(x)):
+        dx = np.zeros_like(x)
+        dx[k] = h
+        a, b = coeffs(x + dx), coeffs(x - dx)
+        grad.append((a[j] / a[piv] - b[j] / b[piv]) / (2 * h))
+    return np.array(grad)
+
+
+def numeric_rank(gradients, tolerance: float = 1e-6) -> int:
+    import numpy as np
+
+    G = np.array([g / np.linalg.norm(g) for g in gradients])
+    s = np.linalg.svd(G, compute_uv=False)
+    return int(np.sum(s / s[0] > tolerance))
+
+
+def float_gradient(I, x):
+    """Exact gradient of an integral at a float point, from its polynomials."""
+    import numpy as np
+
+    N, D = I.numerator, I.denominator
+    ev = poly.evaluator([N, D, *[N.derivative(k) for k in range(6)],
+                         *[D.derivative(k) for k in range(6)]], 6)
+    v = ev(np.asarray(x, dtype=float))
+    n, d, dn, dd = v[0], v[1], v[2:8], v[8:14]
+    return (dn * d - n * dd) / d**2
+
+
 @dataclass(frozen=True)
 class Integral:
     numerator: object

@@ -242,9 +242,13 @@ def orbit_quadric_integrals(phi, field, known: list, densities: list, seed: int 
     subsets += [S for S in itertools.combinations(basis, 7) if S not in subsets]
     fp = two_point._ModularMap(phi, two_point.PRIME)
     x = [7 * k + 3 for k in range(6)]
-    subsets = [S for S in subsets if len(mi._orbit_quadric(fp, x, list(S), 15)) == 1]
+    single = []  # one quadric per orbit, and no smaller such set inside (the same quadric)
+    for S in sorted(subsets, key=len):
+        if not any(set(T) <= set(S) for T in single) and \
+                len(mi._orbit_quadric(fp, x, list(S), 15)) == 1:
+            single.append(S)
     ranked = []
-    for S in subsets:
+    for S in single:
         degs = mi.line_degrees(phi, S, seed=seed, max_degree=MAX_HK_DEGREE)
         low = [(d, j) for j, d in enumerate(degs) if d > 0]
         if low:
@@ -256,14 +260,20 @@ def orbit_quadric_integrals(phi, field, known: list, densities: list, seed: int 
     point = mi.fresh_points(phi, 1, seed + 17)[0]
     rank = mi.jacobian_rank(base, point)
     found = []
+    xf = [0.3, -0.5, 0.7, 0.2, 0.9, -0.4]
+    grads = [mi.float_gradient(I, xf) for I in base]
     for degree, j, S in ranked:
         if rank >= 4:
             break
+        g = mi.coefficient_gradient(phi, S, j, xf)
+        if mi.numeric_rank([*grads, g]) <= mi.numeric_rank(grads):
+            continue  # adds nothing in floating point: not worth interpolating
         new = mi.hk_integrals(phi, S, degree, seed=seed, group=group, coefficients=[j])
         r = mi.jacobian_rank([*base, *found, *new], point)
         if r > rank:
             found += new
             rank = r
+            grads += [mi.float_gradient(I, xf) for I in new]
     return found
 
 
