@@ -359,55 +359,53 @@ def line_degrees(phi: RationalMap, S: Sequence[tuple], seed: int = 0,
     return out
 
 
-def coefficient_gradient(phi: RationalMap, S: Sequence[tuple], j: int, x, h: float = 1e-5,
-                         steps: int = 40):
-    """Floating-point gradient at ``x`` of the ``j``-th coefficient of the quadric over
-    ``S`` through the orbit (normalised by the largest one at ``x``), by central
-    differences: a cheap filter that tells whether interpolating it can add to the rank
-    (the rank reported is always the exact one)."""
-    import numpy as np
-
-    from invariants.orbits import map_orbits
-
-    exps = np.array(S)
-
-    def coeffs(z):
-        orbit = map_orbits(phi, z[None], steps)[:, 0]
-        V = np.prod(orbit[:, None, :] ** exps, axis=-1)
-        scale = np.linalg.norm(V, axis=0)
-        v = np.linalg.svd(V / scale)[2][-1] / scale
-        return v
-
-    x = np.asarray(x, dtype=float)
-    v0 = coeffs(x)
-    piv = int(np.argmax(np.abs(v0)))
+def coefficient_gradient(phi: RationalMap, S: Sequence[tuple], j: int, x0: Sequence[int],
+                         degree: int, p: int = two_point.PRIME) -> list[int]:
+    """The exact gradient mod p at ``x0`` of the ``j``-th normalised coefficient of the
+    quadric over ``S``, without interpolating it in 6 variables: on each axis line
+    ``x0 + t e_k`` it is ``N(t)/D(t)`` of degree <= ``degree`` (univariate, exact), and
+    the derivative at ``t = 0`` is ``(N'(0) D(0) - N(0) D'(0)) / D(0)^2``. A cheap test of
+    whether interpolating the coefficient can raise the rank."""
+    fp = _ModularMap(phi, p)
+    ts = list(range(2 * degree + 6))
     grad = []
-    for k in range(len(x)):
-        dx = np.zeros_like(x)
-        dx[k] = h
-        a, b = coeffs(x + dx), coeffs(x - dx)
-        grad.append((a[j] / a[piv] - b[j] / b[piv]) / (2 * h))
-    return np.array(grad)
+    for k in range(phi.dim):
+        vals = []
+        for t in ts:
+            x = list(x0)
+            x[k] = (x[k] + t) % p
+            vals.append(_orbit_quadric(fp, x, list(S), len(S) + 8)[0][j])
+        for e in range(degree + 1):  # the lowest degree on this line: N/D unique
+            rows = [[pow(t, i, p) for i in range(e + 1)]
+                    + [-v * pow(t, i, p) % p for i in range(e + 1)] for t, v in zip(ts, vals)]
+            K = _null(rows, 2 * e + 2, p)
+            if K:
+                break
+        if len(K) != 1:
+            raise UnluckyPrime("coefficient along an axis line: no unique N/D")
+        N, D = K[0][: e + 1] + [0], K[0][e + 1:] + [0]
+        if D[0] == 0:
+            raise UnluckyPrime("coefficient singular at x0")
+        grad.append((N[1] * D[0] - N[0] * D[1]) * pow(D[0] * D[0], -1, p) % p)
+    return grad
 
 
-def numeric_rank(gradients, tolerance: float = 1e-6) -> int:
-    import numpy as np
+def gradient_mod(I, x0: Sequence[int], p: int = two_point.PRIME) -> list[int]:
+    """The exact gradient mod p of an integral at the integer point ``x0``."""
+    z = [flint.fmpz(v) for v in x0]
 
-    G = np.array([g / np.linalg.norm(g) for g in gradients])
-    s = np.linalg.svd(G, compute_uv=False)
-    return int(np.sum(s / s[0] > tolerance))
+    def red(q):
+        q = poly.rational(q)
+        return int(q.p) * pow(int(q.q), -1, p) % p
+
+    n, d = red(I.numerator(*z)), red(I.denominator(*z))
+    inv = pow(d * d % p, -1, p)
+    return [(red(I.numerator.derivative(k)(*z)) * d - n * red(I.denominator.derivative(k)(*z)))
+            * inv % p for k in range(len(x0))]
 
 
-def float_gradient(I, x):
-    """Exact gradient of an integral at a float point, from its polynomials."""
-    import numpy as np
-
-    N, D = I.numerator, I.denominator
-    ev = poly.evaluator([N, D, *[N.derivative(k) for k in range(6)],
-                         *[D.derivative(k) for k in range(6)]], 6)
-    v = ev(np.asarray(x, dtype=float))
-    n, d, dn, dd = v[0], v[1], v[2:8], v[8:14]
-    return (dn * d - n * dd) / d**2
+def rank_mod(rows: list[list[int]], p: int = two_point.PRIME) -> int:
+    return flint.nmod_mat(rows, p).rank() if rows else 0
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ document keeps the keys of the issue).
 from __future__ import annotations
 
 import argparse
+import random
 import sys
 import time
 from fractions import Fraction
@@ -260,20 +261,23 @@ def orbit_quadric_integrals(phi, field, known: list, densities: list, seed: int 
     point = mi.fresh_points(phi, 1, seed + 17)[0]
     rank = mi.jacobian_rank(base, point)
     found = []
-    xf = [0.3, -0.5, 0.7, 0.2, 0.9, -0.4]
-    grads = [mi.float_gradient(I, xf) for I in base]
+    x0 = [random.Random(seed).randrange(1, two_point.PRIME) for _ in range(6)]
+    grads = [mi.gradient_mod(I, x0) for I in base]
     for degree, j, S in ranked:
         if rank >= 4:
             break
-        g = mi.coefficient_gradient(phi, S, j, xf)
-        if mi.numeric_rank([*grads, g]) <= mi.numeric_rank(grads):
-            continue  # adds nothing in floating point: not worth interpolating
+        try:
+            g = mi.coefficient_gradient(phi, S, j, x0, degree)
+        except ArithmeticError:
+            g = None  # x0 unlucky for this coefficient: interpolate it anyway
+        if g is not None and mi.rank_mod([*grads, g]) <= mi.rank_mod(grads):
+            continue  # its gradient mod p adds nothing: not worth interpolating
         new = mi.hk_integrals(phi, S, degree, seed=seed, group=group, coefficients=[j])
         r = mi.jacobian_rank([*base, *found, *new], point)
         if r > rank:
             found += new
             rank = r
-            grads += [mi.float_gradient(I, xf) for I in new]
+            grads += [mi.gradient_mod(I, x0) for I in new]
     return found
 
 
