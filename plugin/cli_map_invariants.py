@@ -92,12 +92,7 @@ def parse(system: str, map_name: str, degree, eps) -> tuple[str, str, int, Fract
     if system == "euler" and map_name in ("kahan-y", "kahan-xy"):
         raise ValueError(f"--map: {map_name!r} needs the field Y, which only --system clebsch "
                          "has")
-    try:
-        deg = int(str(degree))
-    except ValueError:
-        raise ValueError(f"--degree: not an integer: {degree!r}") from None
-    if not 0 <= deg <= MAX_DEGREE:
-        raise ValueError(f"--degree: {deg} is outside 0..{MAX_DEGREE}")
+    deg = _degree("--degree", degree, MAX_DEGREE)
     try:
         e = Fraction(str(eps).strip())
     except (ValueError, ZeroDivisionError):
@@ -113,14 +108,16 @@ def parse(system: str, map_name: str, degree, eps) -> tuple[str, str, int, Fract
 
 
 def parse_measure_degree(value) -> int | None:
-    if value is None:
-        return None
+    return None if value is None else _degree("--measure-degree", value, MAX_MEASURE_DEGREE)
+
+
+def _degree(flag: str, value, top: int) -> int:
     try:
         deg = int(str(value))
     except ValueError:
-        raise ValueError(f"--measure-degree: not an integer: {value!r}") from None
-    if not 0 <= deg <= MAX_MEASURE_DEGREE:
-        raise ValueError(f"--measure-degree: {deg} is outside 0..{MAX_MEASURE_DEGREE}")
+        raise ValueError(f"{flag}: not an integer: {value!r}") from None
+    if not 0 <= deg <= top:
+        raise ValueError(f"{flag}: {deg} is outside 0..{top}")
     return deg
 
 
