@@ -839,7 +839,7 @@ DATA = Path(__file__).resolve().parent / "data"
 
 def test_phi_y_four_integrals_recorded():
     """The four integrals `clebsch map-invariants --system clebsch --map kahan-y
-    --measure-degree 6 --integrals` finds (three minutes; recorded in tests/data), read
+    --measure-degree 6 --integrals` finds (two minutes; recorded in tests/data), read
     back from their strings: each conserved exactly at fresh rational points, Jacobian
     rank 4 exactly and in floating point, and constant to 1e-10 along native orbits."""
     data = json.loads((DATA / "kahan_y_integrals.json").read_text())
