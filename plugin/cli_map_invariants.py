@@ -144,8 +144,12 @@ class Stages:
         now = time.perf_counter()
         self.rows[name] = {"seconds": now - self.t, "peak_rss_mb": darboux.peak_rss_mb()}
         self.t = now
+        self.note(f"{name} done")
+
+    def note(self, text: str) -> None:
+        """Redraw the progress line with ``text`` (within a long stage, too)."""
         if self.bar is not None:
-            self.bar.label = f"map-invariants: {name} done"
+            self.bar.label = f"map-invariants: {text}"
             self.bar(len(self.rows), self.total)
 
 
@@ -199,7 +203,7 @@ def analyse(system: str, map_name: str, degree: int, eps: Fraction,
              "basis": [str(D) for D in f.basis]} for name, f in families]
         stages.done("darboux, constant free")
         result["integrals"] = integrals_of(phi, field, [f for _, f in families], densities,
-                                           seed)
+                                           seed, progress=stages.note)
         stages.done("integrals")
     if measure_degree is not None or integrals:
         result["stages"] = stages.rows
@@ -227,7 +231,8 @@ def state_degree(p, dim: int) -> int:
     return maps.state_degree(p, dim)
 
 
-def orbit_quadric_integrals(phi, field, known: list, densities: list, seed: int = 0) -> list:
+def orbit_quadric_integrals(phi, field, known: list, densities: list, seed: int = 0,
+                            progress=None) -> list:
     """Integrals of a Clebsch map from its orbit quadrics: the sub-bases of size 7 of the
     Hirota-Kimura basis ``1, p_i^2, p_i M_i, M_i^2`` (and the unions of its blocks) with
     one quadric per orbit; per sub-basis, a coefficient of lowest degree along a random
@@ -269,6 +274,8 @@ def orbit_quadric_integrals(phi, field, known: list, densities: list, seed: int 
             g = None  # x0 unlucky for this coefficient: interpolate it anyway
         if g is not None and mi.rank_mod([*grads, g]) <= mi.rank_mod(grads):
             continue  # its gradient mod p adds nothing: not worth interpolating
+        if progress is not None:
+            progress(f"integrals: rank {rank}, interpolating a coefficient of degree {degree}")
         new = mi.hk_integrals(phi, S, degree, seed=seed, group=group, coefficients=[j])
         r = mi.jacobian_rank([*base, *found, *new], point)
         if r > rank:
@@ -278,7 +285,8 @@ def orbit_quadric_integrals(phi, field, known: list, densities: list, seed: int 
     return found
 
 
-def integrals_of(phi, field, families: list, densities: list, seed: int = 0) -> dict:
+def integrals_of(phi, field, families: list, densities: list, seed: int = 0,
+                 progress=None) -> dict:
     """Integrals from every source (ratios within a Darboux family, two-point ratios on
     the graph, ratios of measure densities), each conserved exactly at fresh rational
     points; the functionally independent ones (greedy, simplest first) and their rank."""
@@ -291,7 +299,8 @@ def integrals_of(phi, field, families: list, densities: list, seed: int = 0) -> 
             support = sorted({m for D in fam.basis for m in D.monoms()})
             candidates += mi.hk_integrals(phi, support, 2, seed=seed)
     if phi.dim == 6:
-        candidates += orbit_quadric_integrals(phi, field, candidates, densities, seed)
+        candidates += orbit_quadric_integrals(phi, field, candidates, densities, seed,
+                                              progress)
     candidates += mi.two_point_integrals(phi)
     candidates += [mi.Integral(r, densities[-1], "measure") for r in densities[:-1]]
     pts = mi.fresh_points(phi, mi.VERIFY_POINTS, seed + 11)
