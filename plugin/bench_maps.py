@@ -1,11 +1,14 @@
 """``clebsch bench --only maps``: the Kahan-map invariants, timed.
 
 Euler-top analysis end to end; the orbit-relation search for the Clebsch maps;
-the exact Jacobian of ``phi_X`` and how far its factorisation over Q gets.
+the exact Jacobian of ``phi_X`` and how far its factorisation over Q gets; and (not
+``--quick``) each Clebsch map end to end with the measure to degree 6 and the integrals,
+stage by stage, each map in a fresh process so that its peak memory is its own.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import time
 from fractions import Fraction
 
@@ -18,6 +21,9 @@ EPS = Fraction(1, 10)
 def run(args) -> dict:
     quick = getattr(args, "quick", False)
     out: dict = {}
+    if not quick:  # first: each in a fresh process, its peak memory its own
+        for name in ("kahan-x", "kahan-y"):
+            out[f"{name}_full"] = _full_in_fresh_process(name)
     t = time.perf_counter()
     euler = cmi.analyse("euler", "kahan", 2, EPS)
     out["euler_end_to_end_s"] = time.perf_counter() - t
@@ -50,6 +56,22 @@ def run(args) -> dict:
     return {"maps": out}
 
 
+def _full(name: str) -> dict:
+    t = time.perf_counter()
+    r = cmi.analyse("clebsch", name, 2, EPS, measure_degree=6, integrals=True)
+    cmi.two_point_lines("clebsch", name, EPS)
+    r["stages"]["two-point ratios"] = {"seconds": time.perf_counter() - t - r["seconds"],
+                                       "peak_rss_mb": darboux.peak_rss_mb()}
+    return {"seconds": time.perf_counter() - t, "stages": r["stages"],
+            "measure_dimension": r["measure"]["dimension"],
+            "integrals_rank": r["integrals"]["rank"]}
+
+
+def _full_in_fresh_process(name: str) -> dict:
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        return pool.apply(_full, (name,))
+
+
 def table(result: dict) -> str:
     r = result["maps"]
     lines = ["Kahan-map invariants (eps = 1/10)",
@@ -65,4 +87,14 @@ def table(result: dict) -> str:
         facs = ", ".join(f"deg {d} (x{m}, {t} terms)" for d, m, t in r["phi_x_numerator_factors"])
         lines.append(f"  phi_X numerator factored        {r['phi_x_factor_s']:8.2f} s: {facs}; "
                      f"peak RSS {r['phi_x_peak_rss_mb']:.0f} MB")
+    for name in ("kahan-x", "kahan-y"):
+        full = r.get(f"{name}_full")
+        if full is None:
+            continue
+        peak = max(st["peak_rss_mb"] for st in full["stages"].values())
+        lines.append(f"  {name} end to end (J, factors, measure deg 6, integrals) "
+                     f"{full['seconds']:7.2f} s, peak RSS {peak:.0f} MB; measure dimension "
+                     f"{full['measure_dimension']}, integral rank {full['integrals_rank']}")
+        lines.extend(f"      {stage:24s} {st['seconds']:8.2f} s  peak RSS so far "
+                     f"{st['peak_rss_mb']:6.0f} MB" for stage, st in full["stages"].items())
     return "\n".join(lines)
