@@ -20,15 +20,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from integrators import reference as ref
-from integrators import structure, tables
-from integrators.reference import NonFiniteStateError, SingularStepError
-from models.clebsch import ClebschSystem
-from models.euler_top import EulerTop
-from models.kirchhoff import KirchhoffBody
+from clebsch.integrators import reference as ref
+from clebsch.integrators import structure, tables
+from clebsch.integrators.reference import NonFiniteStateError, SingularStepError
+from clebsch.models.clebsch import ClebschSystem
+from clebsch.models.euler_top import EulerTop
+from clebsch.models.kirchhoff import KirchhoffBody
 
 try:
-    from integrators import _native
+    from clebsch.integrators import _native
 except ImportError:  # pragma: no cover - the source tree without a build
     _native = None
 

@@ -14,7 +14,7 @@ import numpy as np
 import scipy.integrate
 import scipy.linalg
 
-from integrators.structure import Piece
+from clebsch.integrators.structure import Piece
 
 #: Reciprocal condition number of ``I - eps DX`` below which a linearly implicit
 #: step is refused (the same threshold is used on the pivots of the native solve).

@@ -16,10 +16,10 @@ from fractions import Fraction
 
 import numpy as np
 
-from invariants import poly
-from models.clebsch import SYMBOLIC, ClebschSystem
-from models.euler_top import EulerTop
-from models.kirchhoff import KirchhoffBody
+from clebsch.invariants import poly
+from clebsch.models.clebsch import SYMBOLIC, ClebschSystem
+from clebsch.models.euler_top import EulerTop
+from clebsch.models.kirchhoff import KirchhoffBody
 
 
 @dataclass(frozen=True)

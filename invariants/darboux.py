@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import flint
 from flint.utils.flint_exceptions import DomainError
 
-from invariants import poly
-from invariants.maps import RationalMap, _normaliser, _replace_column, det, state_degree
+from clebsch.invariants import poly
+from clebsch.invariants.maps import RationalMap, _normaliser, _replace_column, det, state_degree
 
 
 @dataclass(frozen=True)

@@ -34,9 +34,9 @@ from dataclasses import dataclass
 
 import flint
 
-from invariants import darboux, poly, two_point
-from invariants.maps import RationalMap
-from invariants.two_point import UnluckyPrime, _echelon, _ModularMap, _multimodular, _null
+from clebsch.invariants import darboux, poly, two_point
+from clebsch.invariants.maps import RationalMap
+from clebsch.invariants.two_point import UnluckyPrime, _echelon, _ModularMap, _multimodular, _null
 
 #: rows beyond the number of unknowns in every sampled linear system
 EXTRA_ROWS = 24

@@ -19,7 +19,7 @@ from functools import cached_property
 
 import numpy as np
 
-from invariants import poly
+from clebsch.invariants import poly
 
 
 def det(matrix: Sequence[Sequence]) -> object:

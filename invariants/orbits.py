@@ -23,10 +23,10 @@ from dataclasses import dataclass
 import flint
 import numpy as np
 
-from invariants import poly
-from invariants.darboux import nullspace
-from invariants.maps import RationalMap
-from invariants.two_point import bilinear_exponents
+from clebsch.invariants import poly
+from clebsch.invariants.darboux import nullspace
+from clebsch.invariants.maps import RationalMap
+from clebsch.invariants.two_point import bilinear_exponents
 
 #: relative singular values below this count as relations
 TOLERANCE = 1e-9

@@ -32,9 +32,9 @@ import flint
 import numpy as np
 import scipy.sparse as sp
 
-from invariants import poly, sparse
-from invariants.poly import crt  # noqa: F401 (the two-point search imports it from here)
-from invariants.tensor import Tensor
+from clebsch.invariants import poly, sparse
+from clebsch.invariants.poly import crt  # noqa: F401 (the two-point search imports it from here)
+from clebsch.invariants.tensor import Tensor
 
 #: tensor type -> (p, q, skew)
 TENSOR_TYPES = {

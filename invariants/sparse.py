@@ -21,10 +21,10 @@ import flint
 import numpy as np
 
 try:
-    from invariants import _native
+    from clebsch.invariants import _native
 except ImportError:  # pragma: no cover - the source tree without a build
     _native = None
-from invariants.poly import crt, rational_reconstruction
+from clebsch.invariants.poly import crt, rational_reconstruction
 
 #: the first elimination drops the rows that grow longer than these, in turn (fewer
 #: rows can only lower the rank mod p: a full rank still proves the kernel zero, and a

@@ -23,7 +23,7 @@ from functools import reduce
 
 import flint
 
-from invariants import poly
+from clebsch.invariants import poly
 
 Key = tuple[int, ...]
 

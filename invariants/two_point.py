@@ -43,9 +43,9 @@ from functools import cached_property
 import flint
 import numpy as np
 
-from invariants import poly
-from invariants.maps import RationalMap
-from invariants.solver import crt
+from clebsch.invariants import poly
+from clebsch.invariants.maps import RationalMap
+from clebsch.invariants.solver import crt
 
 #: a Mersenne prime: exact linear algebra in one machine word
 PRIME = 2**61 - 1

@@ -4,9 +4,9 @@ import json
 import os
 from pathlib import Path
 
-from models.clebsch import ClebschSystem
-from models.euler_top import EulerTop
-from models.kirchhoff import KirchhoffBody
+from clebsch.models.clebsch import ClebschSystem
+from clebsch.models.euler_top import EulerTop
+from clebsch.models.kirchhoff import KirchhoffBody
 
 __all__ = ["ClebschSystem", "EulerTop", "KirchhoffBody", "read_json", "ready_file"]
 

@@ -14,7 +14,7 @@ from functools import cached_property
 
 import numpy as np
 
-from invariants import poly, tensor
+from clebsch.invariants import poly, tensor
 
 #: Q[p1, p2, p3, M1, M2, M3, a1, a2, a3]: the objects of the paper, symbolic in a.
 RING = poly.ring(poly.STATE + poly.PARAMS)

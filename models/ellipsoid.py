@@ -16,7 +16,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 from scipy.special import elliprd
 
-from models.kirchhoff import ClebschParameters, KirchhoffBody, clebsch_parameters
+from clebsch.models.kirchhoff import ClebschParameters, KirchhoffBody, clebsch_parameters
 
 PLUGIN_NAME = "clebsch.kirchhoff"
 

@@ -7,8 +7,8 @@ from functools import cached_property
 
 import numpy as np
 
-from invariants import poly
-from models.clebsch import _parse_a
+from clebsch.invariants import poly
+from clebsch.models.clebsch import _parse_a
 
 NAMES = ("x1", "x2", "x3")
 RING = poly.ring(NAMES + poly.PARAMS)

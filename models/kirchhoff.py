@@ -25,8 +25,8 @@ from functools import cached_property
 import flint
 import numpy as np
 
-from invariants import poly
-from models.clebsch import ClebschSystem
+from clebsch.invariants import poly
+from clebsch.models.clebsch import ClebschSystem
 
 COEFFS = ("A1", "A2", "A3", "B1", "B2", "B3")
 RING = poly.ring(poly.STATE + COEFFS)

@@ -23,8 +23,8 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import models
-from invariants import poly
+from clebsch import models
+from clebsch.invariants import poly
 
 #: the ready field files (installed with the ``models`` package)
 FIELDS_DIR = Path(__file__).resolve().parent / "fields"

@@ -7,7 +7,7 @@ with ``mujoco.mj_loadPluginLibrary(plugin.PLUGIN_LIBRARY)``.
 
 import mujoco  # noqa: F401  (loads libmujoco before the plugin library links to it)
 
-from plugin import _kirchhoff
+from clebsch.plugin import _kirchhoff
 
 #: path of the shared library that registers ``clebsch.kirchhoff`` when loaded
 PLUGIN_LIBRARY = _kirchhoff.__file__

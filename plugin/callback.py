@@ -25,8 +25,8 @@ from functools import cached_property
 import mujoco
 import numpy as np
 
-from models.ellipsoid import added_mass
-from plugin import PLUGIN_NAME, _kirchhoff
+from clebsch.models.ellipsoid import added_mass
+from clebsch.plugin import PLUGIN_NAME, _kirchhoff
 
 #: the plugin's config keys, in the order MuJoCo stores their values
 ATTRIBUTES = ("density", "buoyancy", "mass", "inertia")

@@ -37,10 +37,10 @@ import numpy as np
 from mujoco import rollout
 from scipy.spatial.transform import Rotation
 
-from models.kirchhoff import KirchhoffBody
-from plugin import callback
-from plugin import models as pm
-from plugin.interrupt import held_sigint
+from clebsch.models.kirchhoff import KirchhoffBody
+from clebsch.plugin import callback
+from clebsch.plugin import mjcf as pm
+from clebsch.plugin.interrupt import held_sigint
 
 FORCE_METHODS = {
     "mujoco-euler": mujoco.mjtIntegrator.mjINT_EULER,
@@ -83,7 +83,7 @@ _CHUNK_S = 0.1  # progress and interrupts are looked at about this often
 
 def _drive_methods() -> tuple[str, ...]:
     try:
-        import integrators
+        from clebsch import integrators
     except ImportError:  # pragma: no cover - the steppers are not installed
         return ()
     return tuple(getattr(integrators, "RIGID_METHODS", ()))
@@ -284,7 +284,7 @@ class Simulation:
         return self._kirchhoff_bodies[fb.name]
 
     def _drive_setup(self):
-        import integrators
+        from clebsch import integrators
 
         setup = []
         for fb in self.bodies:
@@ -529,7 +529,7 @@ class Simulation:
     def _step_rigid(self, body, start, n, every, forces, done):
         """``n`` drive-mode steps of one body from ``start`` (after ``done`` steps), with
         the stepper's complaints about ``h`` and a non-finite state said of ``--dt``."""
-        from integrators import NonFiniteStateError
+        from clebsch.integrators import NonFiniteStateError
 
         try:
             x, R, c = self._integrate_rigid(body, *start, self.dt, n, self.method,

@@ -14,14 +14,14 @@ from pathlib import Path
 import pytest
 from test_recording import read_rrd, scalars
 
-from plugin import cli
+from clebsch.app import cli
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 
 
 def clebsch_command() -> list[str]:
     script = Path(sys.executable).parent / "clebsch"
-    return [str(script)] if script.exists() else [sys.executable, "-m", "plugin.cli"]
+    return [str(script)] if script.exists() else [sys.executable, "-m", "clebsch.app.cli"]
 
 
 def has(command: str) -> bool:
@@ -52,7 +52,7 @@ def test_no_command_is_bad_input(capsys):
 
 
 def test_internal_error_is_exit_1_with_traceback_only_under_debug(monkeypatch, capsys):
-    import plugin.cli_bench as bench
+    from clebsch.app import cli_bench as bench
 
     def crash(args):
         raise RuntimeError("boom")
@@ -208,7 +208,7 @@ def test_simulate_with_no_arguments_writes_a_recording_under_logs(tmp_path):
 
 _READY = """
 import sys
-from plugin import cli
+from clebsch.app import cli
 cli.build_parser()  # every import done before the run starts
 print("ready", flush=True)
 sys.exit(cli.main(sys.argv[1:]))
@@ -265,7 +265,7 @@ def test_compare_without_matplotlib_says_so(monkeypatch, tmp_path, capsys):
 
 
 def test_compare_defaults(tmp_path, monkeypatch, capsys):
-    from plugin.cli_compare import DEFAULT_METHODS
+    from clebsch.app.cli_compare import DEFAULT_METHODS
 
     monkeypatch.chdir(tmp_path)
     assert cli.main(["compare", "--duration", "0.05", "--no-rrd", "--no-progress"]) == 0
@@ -282,7 +282,7 @@ def test_compare_defaults(tmp_path, monkeypatch, capsys):
 ])
 def test_compare_defaults_leave_out_what_does_not_apply_and_say_so(model, left_out, tmp_path,
                                                                    monkeypatch, capsys):
-    from plugin.cli_compare import DEFAULT_METHODS
+    from clebsch.app.cli_compare import DEFAULT_METHODS
 
     monkeypatch.chdir(tmp_path)
     assert cli.main(["compare", "--model", model, "--duration", "0.05", "--no-rrd",

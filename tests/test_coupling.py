@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-import plugin  # noqa: F401  (registers clebsch.kirchhoff)
-from models.ellipsoid import added_mass
-from plugin import models as pm
-from plugin.simulation import Simulation
+from clebsch import plugin  # noqa: F401  (registers clebsch.kirchhoff)
+from clebsch.models.ellipsoid import added_mass
+from clebsch.plugin import mjcf as pm
+from clebsch.plugin.simulation import Simulation
 
 WATER = 1000.0
 PLUGIN = ('<extension><plugin plugin="clebsch.kirchhoff"><instance name="fluid">'

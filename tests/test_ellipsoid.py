@@ -7,9 +7,9 @@ import mujoco
 import numpy as np
 import pytest
 
-import plugin  # noqa: F401  (registers clebsch.kirchhoff for the ready models)
-from models import ellipsoid as E
-from plugin import _kirchhoff
+from clebsch import plugin  # noqa: F401  (registers clebsch.kirchhoff for the ready models)
+from clebsch.models import ellipsoid as E
+from clebsch.plugin import _kirchhoff
 
 SHAPES = [(0.3, 0.2, 0.1), (0.5, 0.1, 0.1), (0.2, 0.05, 0.3), (0.1, 0.1, 0.1), (1.0, 0.7, 0.4)]
 

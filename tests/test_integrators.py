@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import scipy.special
 
-import integrators
-from integrators import METHODS, SPECS, integrate, reference, structure, tables
-from models import ClebschSystem, EulerTop, KirchhoffBody
+from clebsch import integrators
+from clebsch.integrators import METHODS, SPECS, integrate, reference, structure, tables
+from clebsch.models import ClebschSystem, EulerTop, KirchhoffBody
 
 pytestmark = pytest.mark.skipif(integrators._native is None, reason="native module not built")
 

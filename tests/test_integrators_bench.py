@@ -4,9 +4,9 @@ import json
 
 import pytest
 
-import integrators
-from integrators import METHODS
-from plugin.cli import main
+from clebsch import integrators
+from clebsch.app.cli import main
+from clebsch.integrators import METHODS
 
 pytestmark = pytest.mark.skipif(integrators._native is None, reason="native module not built")
 

@@ -4,9 +4,9 @@ Darboux polynomials), the paper's phi_X and phi_Y, the polarised form, singular 
 import numpy as np
 import pytest
 
-import integrators
-from integrators import integrate, kahan_step, reference
-from models import ClebschSystem, EulerTop
+from clebsch import integrators
+from clebsch.integrators import integrate, kahan_step, reference
+from clebsch.models import ClebschSystem, EulerTop
 
 pytestmark = pytest.mark.skipif(integrators._native is None, reason="native module not built")
 

@@ -4,9 +4,9 @@ lanes of the batch loops."""
 import numpy as np
 import pytest
 
-import integrators
-from integrators import SPECS, integrate, integrate_rigid, reference, structure
-from models import ClebschSystem, KirchhoffBody
+from clebsch import integrators
+from clebsch.integrators import SPECS, integrate, integrate_rigid, reference, structure
+from clebsch.models import ClebschSystem, KirchhoffBody
 
 pytestmark = pytest.mark.skipif(integrators._native is None, reason="native module not built")
 

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import scipy.integrate
 
-import integrators
-from integrators import RIGID_METHODS, integrate_rigid
-from models import ClebschSystem, KirchhoffBody
+from clebsch import integrators
+from clebsch.integrators import RIGID_METHODS, integrate_rigid
+from clebsch.models import ClebschSystem, KirchhoffBody
 
 pytestmark = pytest.mark.skipif(integrators._native is None, reason="native module not built")
 

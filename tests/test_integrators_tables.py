@@ -6,9 +6,9 @@ import itertools
 import numpy as np
 import pytest
 
-import integrators
-from integrators import MethodSpec, reference, tables
-from models import ClebschSystem, KirchhoffBody
+from clebsch import integrators
+from clebsch.integrators import MethodSpec, reference, tables
+from clebsch.models import ClebschSystem, KirchhoffBody
 
 ORDER4 = [name for name in tables.COMPOSITIONS if name.endswith("4")]
 X0 = np.array([0.3, -0.5, 0.8, 0.7, 0.2, -0.4])

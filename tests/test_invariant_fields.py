@@ -9,11 +9,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from invariants import poly, solver
-from invariants.tensor import Tensor, lie_derivative
-from models import ClebschSystem, EulerTop
-from models import polynomial_field as pf
-from plugin import cli
+from clebsch.app import cli
+from clebsch.invariants import poly, solver
+from clebsch.invariants.tensor import Tensor, lie_derivative
+from clebsch.models import ClebschSystem, EulerTop
+from clebsch.models import polynomial_field as pf
 
 R3 = poly.ring(("x", "y", "z"))
 
@@ -178,7 +178,7 @@ def test_solve_refuses_bad_weights():
 
 @pytest.fixture
 def run_cli(monkeypatch):
-    monkeypatch.setattr(cli, "SUBCOMMANDS", {"invariants": "plugin.cli_invariants"})
+    monkeypatch.setattr(cli, "SUBCOMMANDS", {"invariants": "clebsch.app.cli_invariants"})
     return lambda *args: cli.main(["invariants", *args])
 
 
@@ -286,7 +286,7 @@ def test_sparse_elimination_gives_the_dense_echelon_kernel(m, n, seed, rank_drop
     import numpy as np
     import scipy.sparse as sp
 
-    from invariants import sparse
+    from clebsch.invariants import sparse
 
     rng = np.random.default_rng(seed)
     M = rng.integers(-4, 5, (m, n)) * (rng.random((m, n)) < 0.4)
@@ -297,7 +297,7 @@ def test_sparse_elimination_gives_the_dense_echelon_kernel(m, n, seed, rank_drop
 
 
 def test_the_dense_fallback_gives_the_same_basis(monkeypatch):
-    from invariants import sparse
+    from clebsch.invariants import sparse
 
     F = pf.load_field("clebsch")
     fast = solver.solve([F.flows["X"], F.flows["Y"]], "bivector", 3)

@@ -9,8 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from invariants import poly, solver
-from invariants.tensor import (
+from clebsch.app import cli
+from clebsch.invariants import poly, solver
+from clebsch.invariants.tensor import (
     Tensor,
     contract,
     differential,
@@ -25,8 +26,7 @@ from invariants.tensor import (
     tensor_product,
     wedge,
 )
-from models import ClebschSystem, EulerTop
-from plugin import cli
+from clebsch.models import ClebschSystem, EulerTop
 
 N = 3
 R3 = poly.ring(("x", "y", "z"))
@@ -225,7 +225,7 @@ def test_solver_rejects_bad_input():
         solver.solve([ROTATION], "spinor", 1)
     with pytest.raises(ValueError, match="degree"):
         solver.solve([ROTATION], "scalar", -1)
-    from models import clebsch
+    from clebsch.models import clebsch
     with pytest.raises(ValueError, match="fields"):
         solver.solve([clebsch.SYMBOLIC.X], "scalar", 2)  # a still symbolic
 
@@ -244,7 +244,7 @@ def test_exact_kernel_agrees_with_flint_over_z():
 
 @pytest.fixture
 def run_cli(monkeypatch):
-    monkeypatch.setattr(cli, "SUBCOMMANDS", {"invariants": "plugin.cli_invariants"})
+    monkeypatch.setattr(cli, "SUBCOMMANDS", {"invariants": "clebsch.app.cli_invariants"})
     return lambda *args: cli.main(["invariants", *args])
 
 

@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import integrators
-from invariants import darboux, map_invariants, maps, orbits, poly, solver, two_point
-from models import ClebschSystem, EulerTop, euler_top
-from plugin import cli, cli_map_invariants
+from clebsch import integrators
+from clebsch.app import cli, cli_map_invariants
+from clebsch.invariants import darboux, map_invariants, maps, orbits, poly, solver, two_point
+from clebsch.models import ClebschSystem, EulerTop, euler_top
 
 EPS = poly.rational("1/10")
 

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from invariants import poly
-from models import ClebschSystem, EulerTop, KirchhoffBody
-from models import clebsch as cl
-from models.kirchhoff import clebsch_parameters
+from clebsch.invariants import poly
+from clebsch.models import ClebschSystem, EulerTop, KirchhoffBody
+from clebsch.models import clebsch as cl
+from clebsch.models.kirchhoff import clebsch_parameters
 
 
 def lie(field, f):
@@ -87,8 +87,8 @@ def test_bad_a_is_refused():
 
 def test_clebsch_X_is_reversed_kirchhoff_flow():
     # X = -(Kirchhoff field with A = a, B_i = -a_j a_k), as an identity in a.
-    from models.kirchhoff import RING as KR
-    from models.kirchhoff import SYMBOLIC_FIELD
+    from clebsch.models.kirchhoff import RING as KR
+    from clebsch.models.kirchhoff import SYMBOLIC_FIELD
     values = {"A1": "3/7", "A2": "-5/11", "A3": "13/17"}
     a = [poly.rational(values[k]) for k in ("A1", "A2", "A3")]
     values.update(B1=-a[1] * a[2], B2=-a[0] * a[2], B3=-a[0] * a[1])
@@ -155,7 +155,7 @@ def test_euler_top():
 
 # -- the general body: a full 6x6 mass matrix --------------------------------------------
 
-from models import kirchhoff as kb  # noqa: E402
+from clebsch.models import kirchhoff as kb  # noqa: E402
 
 
 def coupled_mass_matrix(m=1.5, com=(0.05, -0.03, -0.1), added=(2.0, 3.0, 4.5),

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from mujoco import rollout
 
-import plugin
-from plugin import callback
-from plugin import models as pm
-from plugin.cli import main
+from clebsch import plugin
+from clebsch.app.cli import main
+from clebsch.plugin import callback
+from clebsch.plugin import mjcf as pm
 
 BODY = """
     <body name="{name}" pos="{pos}">
@@ -137,7 +137,7 @@ def test_invweight0_is_body_plus_fluid(name):
 def test_wrench_is_exact_kirchhoff_acceleration():
     """Independent of the plugin's formula: the acceleration MuJoCo computes with the
     wrench equals Kirchhoff's right-hand side of the models layer."""
-    from models.ellipsoid import kirchhoff_body
+    from clebsch.models.ellipsoid import kirchhoff_body
     m = mujoco.MjModel.from_xml_path(str(pm.resolve("kirchhoff_ellipsoid")))
     d = mujoco.MjData(m)
     random_state(m, d, 2)
@@ -215,7 +215,7 @@ def test_bad_configuration_refused_by_simulation_and_cli(case, tmp_path, capsys)
     xml, match = BAD[case]
     path = tmp_path / "bad.xml"
     path.write_text(xml)
-    from plugin.simulation import Simulation
+    from clebsch.plugin.simulation import Simulation
     with pytest.raises(ValueError, match=match):
         Simulation(str(path), "mujoco-rk4", 0.001)
     out = tmp_path / "out.json"
@@ -296,7 +296,7 @@ def test_library_loads_by_path_in_another_process():
 def test_bench_section_reports_its_keys():
     from types import SimpleNamespace
 
-    from plugin import bench_plugin
+    from clebsch.app import bench_plugin
     result = bench_plugin.run(SimpleNamespace(quick=True))
     assert set(result["plugin"]) == {"native_us_per_step", "python_us_per_step",
                                      "builtin_us_per_step", "native_over_builtin",

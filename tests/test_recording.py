@@ -15,8 +15,8 @@ import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
-from plugin import output, recording
-from plugin.progress import Progress, summary_table
+from clebsch.app import output, recording
+from clebsch.app.progress import Progress, summary_table
 
 
 def read_rrd(path):
@@ -228,7 +228,7 @@ def test_summary_table_side_by_side():
 
 @pytest.mark.parametrize(("method", "every"), [("mujoco-rk4", 1), ("splitting4", 7)])
 def test_simulate_recording_matches_its_json(method, every, tmp_path, monkeypatch, capsys):
-    from plugin import cli
+    from clebsch.app import cli
 
     monkeypatch.chdir(tmp_path)
     code = cli.main(["simulate", "--method", method, "--duration", "0.5", "--record-every",
@@ -315,7 +315,7 @@ def test_default_recordings_in_the_same_second_do_not_overwrite(tmp_path, monkey
 
 def test_simulate_interrupted_after_the_run_still_writes_everything(tmp_path, monkeypatch,
                                                                       capsys):
-    from plugin import cli, progress
+    from clebsch.app import cli, progress
 
     real = progress.summary_table
 
@@ -323,7 +323,7 @@ def test_simulate_interrupted_after_the_run_still_writes_everything(tmp_path, mo
         os.kill(os.getpid(), signal.SIGINT)
         return real(*a, **k)
 
-    monkeypatch.setattr("plugin.cli_simulate.summary_table", interrupted)
+    monkeypatch.setattr("clebsch.app.cli_simulate.summary_table", interrupted)
     rrd, out = tmp_path / "r.rrd", tmp_path / "r.json"
     rc = cli.main(["simulate", "--duration", "0.1", "--no-progress", "--rrd", str(rrd),
                    "--json", str(out)])
@@ -334,14 +334,14 @@ def test_simulate_interrupted_after_the_run_still_writes_everything(tmp_path, mo
 
 
 @pytest.mark.parametrize("module, owner, name", [
-    ("plugin.simulation", "Simulation", "_pose_and_impulse"),  # just after the stepping
-    ("plugin.recording", None, "log_run"),                     # while the recording is written
+    ("clebsch.plugin.simulation", "Simulation", "_pose_and_impulse"),  # just after the stepping
+    ("clebsch.app.recording", None, "log_run"),                     # while the recording is written
 ])
 def test_ctrl_c_anywhere_after_the_start_keeps_every_output(module, owner, name, tmp_path,
                                                             monkeypatch, capsys):
     import importlib
 
-    from plugin import cli
+    from clebsch.app import cli
 
     target = importlib.import_module(module)
     target = getattr(target, owner) if owner else target

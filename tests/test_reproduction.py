@@ -9,8 +9,8 @@ import random
 
 import pytest
 
-from invariants import poly, solver
-from invariants.tensor import (
+from clebsch.invariants import poly, solver
+from clebsch.invariants.tensor import (
     Tensor,
     divergence,
     hamiltonian,
@@ -19,9 +19,9 @@ from invariants.tensor import (
     rank_at,
     schouten,
 )
-from models import ClebschSystem, EulerTop
-from models import clebsch as cl
-from models.clebsch import _skew
+from clebsch.models import ClebschSystem, EulerTop
+from clebsch.models import clebsch as cl
+from clebsch.models.clebsch import _skew
 
 S = cl.SYMBOLIC
 p1, p2, p3, M1, M2, M3, a1, a2, a3 = cl.RING.gens()

@@ -7,9 +7,9 @@ import signal
 import numpy as np
 import pytest
 
-from plugin import models as pm
-from plugin.cli import main
-from plugin.simulation import Simulation
+from clebsch.app.cli import main
+from clebsch.plugin import mjcf as pm
+from clebsch.plugin.simulation import Simulation
 
 CONSERVED = ("p_sq", "p_dot_M", "energy", "clebsch_F4")
 

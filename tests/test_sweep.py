@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from plugin import cli, sweep
+from clebsch.app import cli, sweep
+from clebsch.plugin.mjcf import MODELS_DIR
 
 
 def write(path: Path, data) -> Path:
@@ -51,7 +52,7 @@ def test_grid_is_the_product_in_spec_order():
 
 def test_cell_hash_is_sha256_of_canonical_json():
     # written out by hand: sorted keys, no spaces, floats by repr, the model file's digest
-    model_file = Path(sweep.model_layer.__file__).parent / "clebsch_ellipsoid.xml"
+    model_file = MODELS_DIR / "clebsch_ellipsoid.xml"
     digest = hashlib.sha256(model_file.read_bytes()).hexdigest()
     text = ('{"dt":0.01,"duration":1.0,"method":"rk4","model":"clebsch_ellipsoid",'
             f'"model_sha256":"{digest}","qvel":null,"record_every":1}}')
@@ -66,7 +67,7 @@ def test_cell_hash_is_sha256_of_canonical_json():
 
 def test_edited_model_file_is_a_new_cell(tmp_path):
     model = tmp_path / "body.xml"
-    original = (Path(sweep.model_layer.__file__).parent / "clebsch_ellipsoid.xml").read_text()
+    original = (MODELS_DIR / "clebsch_ellipsoid.xml").read_text()
     model.write_text(original)
     spec = base_spec(models=["body.xml"])
     first = sweep.parse_spec(spec, folder=tmp_path).cells()[0]
@@ -347,7 +348,7 @@ def _not_a_scheduler(banner: bytes | None):
 
 _SWEEP_WITH_SHORT_TIMEOUT = """
 import sys
-from plugin import cli, sweep
+from clebsch.app import cli, sweep
 sweep.DASK_CONNECT_TIMEOUT_S = 1
 sys.exit(cli.main(sys.argv[1:]))
 """
@@ -451,7 +452,7 @@ def test_killed_sweep_resumes_with_every_cell_once(tmp_path, capsys):
     cells = sweep.load_spec(spec_path).cells()
     out = tmp_path / "long.jsonl"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "plugin.cli", "sweep", "--spec", str(spec_path), "--out",
+        [sys.executable, "-m", "clebsch.app.cli", "sweep", "--spec", str(spec_path), "--out",
          str(out), "--workers", "2", "--no-progress"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
@@ -488,8 +489,8 @@ def _saddle_step():
     """A state of ``clebsch_ellipsoid`` and the step at which Kahan's linear system
     ``I - (h/2) DX(x0)`` is singular: ``h = 2 / lambda`` for a real eigenvalue
     ``lambda > 0`` of ``DX(x0)``, computed here from the body's totals and the field."""
-    from models.ellipsoid import totals
-    from models.kirchhoff import KirchhoffBody
+    from clebsch.models.ellipsoid import totals
+    from clebsch.models.kirchhoff import KirchhoffBody
 
     # the body of models/clebsch_ellipsoid.xml (centre of mass at the centre, axes aligned,
     # start orientation the identity, so p = m v and M = J w)

@@ -1,5 +1,5 @@
-# target names are global in CMake: the module is invariants._native
+# target names are global in CMake: the module is clebsch.invariants._native
 pybind11_add_module(invariants_native MODULE eliminate.cpp)
 set_target_properties(invariants_native PROPERTIES OUTPUT_NAME _native)
 target_compile_options(invariants_native PRIVATE -O3)
-install(TARGETS invariants_native DESTINATION invariants)
+install(TARGETS invariants_native DESTINATION clebsch/invariants)

@@ -15,12 +15,12 @@ import traceback
 #: subcommand name -> module with ``register(subparsers)``; each ``register`` sets
 #: ``func`` on its parser, a callable ``func(args) -> int``.
 SUBCOMMANDS = {
-    "invariants": "plugin.cli_invariants",
-    "map-invariants": "plugin.cli_map_invariants",
-    "simulate": "plugin.cli_simulate",
-    "compare": "plugin.cli_compare",
-    "sweep": "plugin.cli_sweep",
-    "bench": "plugin.cli_bench",
+    "invariants": "clebsch.app.cli_invariants",
+    "map-invariants": "clebsch.app.cli_map_invariants",
+    "simulate": "clebsch.app.cli_simulate",
+    "compare": "clebsch.app.cli_compare",
+    "sweep": "clebsch.app.cli_sweep",
+    "bench": "clebsch.app.cli_bench",
 }
 
 

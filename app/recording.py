@@ -31,9 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from plugin.cli import positive_int
-from plugin.output import atomic_path, check_writable, deferred_sigint
-from plugin.simulation import relative_drift  # the one definition of drift
+from clebsch.app.cli import positive_int
+from clebsch.app.output import atomic_path, check_writable, deferred_sigint
+from clebsch.plugin.simulation import relative_drift  # the one definition of drift
 
 TIMELINE = "sim_time"
 APPLICATION_ID = "clebsch"

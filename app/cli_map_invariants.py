@@ -16,11 +16,11 @@ import sys
 import time
 from fractions import Fraction
 
-from invariants import darboux, maps, orbits, poly, solver, two_point
-from invariants import map_invariants as mi
-from models import ClebschSystem, EulerTop
-from plugin.output import check_writable, write_json
-from plugin.progress import Progress
+from clebsch.app.output import check_writable, write_json
+from clebsch.app.progress import Progress
+from clebsch.invariants import darboux, maps, orbits, poly, solver, two_point
+from clebsch.invariants import map_invariants as mi
+from clebsch.models import ClebschSystem, EulerTop
 
 SYSTEMS = ("euler", "clebsch")
 MAPS = ("kahan", "kahan-x", "kahan-y", "kahan-xy")

@@ -13,8 +13,8 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from plugin import callback
-from plugin import models as pm
+from clebsch.plugin import callback
+from clebsch.plugin import mjcf as pm
 
 MODEL = "clebsch_ellipsoid"
 CHAIN_LINKS = 10

@@ -22,11 +22,11 @@ import time
 
 import numpy as np
 
-import integrators
-from integrators import METHODS, SPECS, MethodSpec, integrate, reference, structure, tables
-from models import ellipsoid
-from models.clebsch import ClebschSystem
-from models.kirchhoff import KirchhoffBody
+from clebsch import integrators
+from clebsch.integrators import METHODS, SPECS, MethodSpec, integrate, reference, structure, tables
+from clebsch.models import ellipsoid
+from clebsch.models.clebsch import ClebschSystem
+from clebsch.models.kirchhoff import KirchhoffBody
 
 X0 = np.array([0.3, -0.5, 0.8, 0.7, 0.2, -0.4])
 H = 0.01
@@ -344,7 +344,7 @@ def plot_crossovers(path, result) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from plugin.output import atomic_path
+    from clebsch.app.output import atomic_path
 
     t = result["steppers_targets"]
     spans = [(t["T"], result["work_precision"], t)]

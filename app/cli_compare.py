@@ -8,10 +8,10 @@ import sys
 
 import numpy as np
 
-from plugin import cli_simulate
-from plugin.output import atomic_path, check_distinct, check_writable, deferred_sigint
-from plugin.progress import Progress, summary_table
-from plugin.recording import (
+from clebsch.app import cli_simulate
+from clebsch.app.output import atomic_path, check_distinct, check_writable, deferred_sigint
+from clebsch.app.progress import Progress, summary_table
+from clebsch.app.recording import (
     LOG_FLOOR,
     add_recording_arguments,
     default_name,
@@ -102,8 +102,8 @@ def plot_drift(path, results) -> None:
 
 
 def run(args) -> int:
-    from plugin.simulation import Diverged, Simulation
-    from plugin.simulation import methods as known
+    from clebsch.plugin.simulation import Diverged, Simulation
+    from clebsch.plugin.simulation import methods as known
 
     chosen = args.methods is not None
     if chosen:

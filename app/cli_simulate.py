@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import sys
 
-from plugin import recording
-from plugin.output import check_distinct, check_writable, deferred_sigint, write_json
-from plugin.progress import Progress, summary_table
+from clebsch.app import recording
+from clebsch.app.output import check_distinct, check_writable, deferred_sigint, write_json
+from clebsch.app.progress import Progress, summary_table
 
 DEFAULT_MODEL = "clebsch_ellipsoid"
 DEFAULT_METHOD = "splitting4"
@@ -28,7 +28,7 @@ def parse_qvel(text: str | None):
 def add_run_arguments(p, method: bool = True) -> None:
     """The flags shared with ``clebsch compare``: --model, [--method], --dt, --duration,
     --qvel, --no-progress."""
-    from plugin.simulation import methods
+    from clebsch.plugin.simulation import methods
 
     p.add_argument("--model", default=DEFAULT_MODEL, metavar="NAME_OR_PATH",
                    help=f"a ready model's name or an MJCF path (default {DEFAULT_MODEL})")
@@ -65,7 +65,7 @@ def _simulation(model, method, dt, qvel):
     """The simulation; with no ``--method``, the default splitting, or (said on stderr)
     midpoint for a model whose bodies have a full mass matrix, which no splitting drives,
     and MuJoCo's RK4 for a model that only force mode runs (jointed bodies, actuators)."""
-    from plugin.simulation import (
+    from clebsch.plugin.simulation import (
         COUPLED_DEFAULT,
         SYSTEM_DEFAULT,
         NeedsDiagonalEnergy,

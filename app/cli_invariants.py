@@ -5,12 +5,12 @@ from __future__ import annotations
 import argparse
 import time
 
-from invariants import poly, solver
-from models import ClebschSystem, EulerTop
-from models import polynomial_field as field_files
-from models.clebsch import DEFAULT_A
-from plugin.output import check_writable, write_json
-from plugin.progress import Progress
+from clebsch.app.output import check_writable, write_json
+from clebsch.app.progress import Progress
+from clebsch.invariants import poly, solver
+from clebsch.models import ClebschSystem, EulerTop
+from clebsch.models import polynomial_field as field_files
+from clebsch.models.clebsch import DEFAULT_A
 
 SYSTEMS = {"clebsch": ClebschSystem, "euler": EulerTop}
 MAX_DEGREE = 8

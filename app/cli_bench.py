@@ -9,14 +9,14 @@ from __future__ import annotations
 import importlib
 import sys
 
-from plugin.output import check_writable, write_json
+from clebsch.app.output import check_writable, write_json
 
 SECTIONS = {
-    "invariants": "plugin.bench_invariants",
-    "steppers": "integrators.bench",
-    "plugin": "plugin.bench_plugin",
-    "sweep": "plugin.bench_sweep",
-    "maps": "plugin.bench_maps",
+    "invariants": "clebsch.app.bench_invariants",
+    "steppers": "clebsch.app.bench_steppers",
+    "plugin": "clebsch.app.bench_plugin",
+    "sweep": "clebsch.app.bench_sweep",
+    "maps": "clebsch.app.bench_maps",
 }
 
 
@@ -59,8 +59,8 @@ def run(args) -> int:
     if args.json:
         check_writable(args.json, "--json")
     if args.png:
-        from plugin.cli_compare import check_png
-        from plugin.output import check_distinct
+        from clebsch.app.cli_compare import check_png
+        from clebsch.app.output import check_distinct
 
         if "steppers" not in names:
             raise ValueError("--png: draws the steppers section; add it to --only")

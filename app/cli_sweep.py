@@ -9,12 +9,12 @@ import signal
 import sys
 from pathlib import Path
 
-from plugin import sweep
-from plugin.cli import positive_int
-from plugin.output import check_writable
+from clebsch.app import sweep
+from clebsch.app.cli import positive_int
+from clebsch.app.output import check_writable
 
 EPILOG = """examples:
-  clebsch sweep --spec steppers  # the ready spec models/sweeps/steppers.json
+  clebsch sweep --spec steppers  # the ready spec app/sweeps/steppers.json
   clebsch sweep --spec my.json --out my.jsonl --workers 2
   clebsch sweep --spec my.json --out my.jsonl --resume  # run only the missing cells
   clebsch sweep --spec my.json --scheduler tcp://10.0.0.5:8786  # on a Dask cluster
@@ -31,7 +31,7 @@ def register(sub):
     what = p.add_mutually_exclusive_group(required=True)
     what.add_argument("--spec", metavar="SPEC.json",
                       help="the grid: a JSON file, or the name of a ready spec in "
-                           "models/sweeps")
+                           "app/sweeps")
     what.add_argument("--report", metavar="RESULTS.jsonl", help="summarise a results file")
     p.add_argument("--out", metavar="RESULTS.jsonl", default=None,
                    help="results file (JSON Lines; default: <spec file name>.jsonl in the "
@@ -93,7 +93,7 @@ def _interrupt(signum, frame):
 
 
 def _progress(enabled: bool):
-    from plugin.progress import Progress
+    from clebsch.app.progress import Progress
 
     class CellProgress(Progress):
         def line(self, step, total, elapsed):

@@ -9,7 +9,7 @@ import subprocess
 import sys
 import time
 
-from invariants import solver
+from clebsch.invariants import solver
 
 #: (name, tensor, degree, flows); the cubic bivector systems are the paper's sec. 3
 CASES = (
@@ -27,8 +27,8 @@ LIMIT = ("bivector", 8, ("X", "Y"))
 
 _LIMIT_RUN = """
 import json, resource, sys, time
-from invariants import solver
-from models import polynomial_field
+from clebsch.invariants import solver
+from clebsch.models import polynomial_field
 start, cpu = time.perf_counter(), time.process_time()
 F = polynomial_field.load_field("clebsch")
 tensor, degree, flows = json.loads(sys.argv[1])
@@ -42,7 +42,7 @@ print(json.dumps({"unknowns": sol.unknowns, "equations": sol.equations,
 
 
 def _shipped(names):
-    from models import ClebschSystem
+    from clebsch.models import ClebschSystem
 
     system = ClebschSystem()
     flows = {"X": system.exact_X, "Y": system.exact_Y}
@@ -50,7 +50,7 @@ def _shipped(names):
 
 
 def _from_file(names):
-    from models import polynomial_field
+    from clebsch.models import polynomial_field
 
     F = polynomial_field.load_field("clebsch")
     return [F.flows[f] for f in names], F.weights
@@ -66,7 +66,7 @@ def _timed(source, tensor, degree, names):
 def run(args) -> dict:
     # the one upward import of this package: the bench needs the paper's fields, and
     # importing here keeps `import invariants` free of models
-    from models import ClebschSystem
+    from clebsch.models import ClebschSystem
 
     system = ClebschSystem()
     flows = {"X": system.exact_X, "Y": system.exact_Y}

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import mujoco
 
-import models
-from plugin import PLUGIN_NAME
+from clebsch import models
+from clebsch.plugin import PLUGIN_NAME
 
 #: the folder of the ready models (installed with the ``models`` package)
 MODELS_DIR = Path(models.__file__).resolve().parent

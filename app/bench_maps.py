@@ -12,8 +12,8 @@ import multiprocessing
 import time
 from fractions import Fraction
 
-from invariants import darboux, maps, orbits
-from plugin import cli_map_invariants as cmi
+from clebsch.app import cli_map_invariants as cmi
+from clebsch.invariants import darboux, maps, orbits
 
 EPS = Fraction(1, 10)
 

@@ -50,7 +50,7 @@ import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-import models as model_layer
+from clebsch import models as model_layer
 
 SPEC_KEYS = ("name", "models", "methods", "dt", "duration", "initial_states", "record_every")
 RANDOM_KEYS = ("count", "seed", "scale")
@@ -60,7 +60,7 @@ ROW_PARAMS = ("hash", "model", "model_sha256", "method", "dt", "duration", "stat
               "record_every")
 #: keys of a row that measure the machine, not the physics
 TIMING_KEYS = ("wall_s",)
-SWEEPS_DIR = Path(model_layer.__file__).resolve().parent / "sweeps"  # the ready specs
+SWEEPS_DIR = Path(__file__).resolve().parent / "sweeps"  # the ready specs
 DASK_CONNECT_TIMEOUT_S = 5
 # bounds on a spec's sizes, far above any useful sweep, so that a typo is refused at
 # once rather than running for ever, exhausting memory or failing in every cell
@@ -74,7 +74,7 @@ MAX_CELL_STEPS = 10**9
 
 def known_methods() -> tuple[str, ...]:
     """Method names a cell may use (those of ``plugin.simulation``)."""
-    from plugin.simulation import methods
+    from clebsch.plugin.simulation import methods
 
     return tuple(methods())
 
@@ -234,7 +234,7 @@ def _file_digest(model_path) -> str | None:
     that does not resolve to a readable file."""
     if model_path is None:
         return None
-    from plugin.models import resolve
+    from clebsch.plugin.mjcf import resolve
     try:
         return hashlib.sha256(resolve(model_path).read_bytes()).hexdigest()
     except (ValueError, OSError):
@@ -292,7 +292,7 @@ def parse_spec(data, where: str = "spec", folder: str | os.PathLike = ".") -> Sp
 
 
 def find_spec(name_or_path: str | os.PathLike) -> Path:
-    """A spec file by path, or a ready one in ``models/sweeps`` by name."""
+    """A spec file by path, or a ready one in ``app/sweeps`` by name."""
     return model_layer.ready_file(name_or_path, SWEEPS_DIR, "--spec", "spec")
 
 
@@ -309,7 +309,7 @@ def generated_mjcf(model: dict) -> str:
     """The MJCF of a generated ellipsoid: a solid homogeneous body of the given
     density, or with the given ``"inertia"``; with ``"clebsch": true`` the inertia given
     as ``null`` (the first one by default) is chosen by Clebsch's condition."""
-    from models import ellipsoid as el
+    from clebsch.models import ellipsoid as el
 
     b = model["ellipsoid"]
     mass = b["density"] * el.volume(b["semi_axes"])
@@ -353,7 +353,7 @@ def _row_params(cell: dict) -> dict:
 def run_cell(cell: dict) -> dict | None:
     """One simulation -> one row. Errors become a failed row; ``None`` if the run was
     interrupted (the cell stays missing, so ``--resume`` runs it again)."""
-    from plugin.simulation import Simulation
+    from clebsch.plugin.simulation import Simulation
 
     row = _row_params(cell)
     start = time.perf_counter()
@@ -741,7 +741,7 @@ def plot_work_precision(groups: list[dict], path: str | os.PathLike):
     import matplotlib.pyplot as plt
     from matplotlib.ticker import NullFormatter
 
-    from plugin.output import atomic_path
+    from clebsch.app.output import atomic_path
 
     names = []
     for g in groups:

@@ -8,8 +8,8 @@ import os
 import tempfile
 from pathlib import Path
 
-from plugin import interrupt
-from plugin.interrupt import held_sigint
+from clebsch.plugin import interrupt
+from clebsch.plugin.interrupt import held_sigint
 
 
 def check_writable(path: str | os.PathLike, flag: str) -> Path:

@@ -10,7 +10,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from plugin import sweep
+from clebsch.app import sweep
 
 READY = "steppers"
 TARGET = 1.3  # pool time at most this times (serial time / cores)

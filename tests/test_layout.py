@@ -1,0 +1,65 @@
+"""The layout: imports point one way, and the project's packages live under ``clebsch``."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+#: the layers, lowest first: a module may import its own layer and those below it
+LAYERS = ("invariants", "models", "integrators", "plugin", "app")
+
+
+def imported(path: Path) -> set[str]:
+    """The ``clebsch.*`` modules a file imports (at any depth of the file)."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            out.add(node.module)
+            out.update(f"{node.module}.{a.name}" for a in node.names)
+        elif isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+    return {name for name in out if name.startswith("clebsch.")}
+
+
+@pytest.mark.parametrize("layer", LAYERS)
+def test_imports_point_one_way(layer):
+    allowed = set(LAYERS[:LAYERS.index(layer) + 1])
+    wrong = []
+    for path in sorted((ROOT / layer).rglob("*.py")):
+        for name in imported(path):
+            target = name.split(".")[1]
+            if target in LAYERS and target not in allowed:
+                wrong.append(f"{path.relative_to(ROOT)} imports {name}")
+    assert not wrong, wrong
+
+
+def test_no_module_is_imported_by_a_bare_name():
+    bare = []
+    for layer in (*LAYERS, "tests"):
+        for path in sorted((ROOT / layer).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                names = [node.module] if isinstance(node, ast.ImportFrom) and node.module \
+                    and not node.level else \
+                    [a.name for a in node.names] if isinstance(node, ast.Import) else []
+                bare += [f"{path.relative_to(ROOT)}: {n}" for n in names
+                         if n.split(".")[0] in LAYERS]
+    assert not bare, bare
+
+
+def test_a_users_own_packages_of_the_same_names_are_theirs(tmp_path):
+    for name in ("models", "plugin", "integrators", "invariants", "app"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "__init__.py").write_text(f"WHOSE = 'user {name}'\n")
+    code = ("import models, plugin, integrators, invariants, app\n"
+            "print(models.WHOSE, plugin.WHOSE, integrators.WHOSE, invariants.WHOSE, app.WHOSE)\n"
+            "import clebsch.models, clebsch.plugin\n"
+            "print(clebsch.models.ClebschSystem.__module__, clebsch.plugin.PLUGIN_NAME)\n")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                          text=True)
+    assert proc.returncode == 0, proc.stderr
+    first, second = proc.stdout.splitlines()
+    assert first == ("user models user plugin user integrators user invariants user app")
+    assert second == "clebsch.models.clebsch clebsch.kirchhoff"
