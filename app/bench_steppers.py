@@ -321,14 +321,13 @@ def _side_by_side(system, quick: bool) -> dict:
 def run(args) -> dict:
     quick = bool(getattr(args, "quick", False))
     system = ClebschSystem()
-    side = _side_by_side(system, quick) if integrators._native is not None else None
+    side = _side_by_side(system, quick)
     steppers = {m: _speed(system, m, quick) for m in METHODS}
     rigid = _rigid_speed(quick)
     wp, targets = _work_precision(system, quick)
     targets["long_spans"] = _long_spans(system, quick)
-    if integrators._native is not None:
-        targets["order4_compositions"] = _order4(quick)
-        targets["side_by_side"] = side
+    targets["order4_compositions"] = _order4(quick)
+    targets["side_by_side"] = side
     result = {"steppers": steppers, "rigid_steps_per_s": rigid, "work_precision": wp,
               "steppers_targets": targets}
     if getattr(args, "png", None):

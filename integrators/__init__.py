@@ -20,17 +20,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from clebsch.integrators import (
+    _native,  # required: a missing build fails here, loudly
+    structure,
+    tables,
+)
 from clebsch.integrators import reference as ref
-from clebsch.integrators import structure, tables
 from clebsch.integrators.reference import NonFiniteStateError, SingularStepError
 from clebsch.models.clebsch import ClebschSystem
 from clebsch.models.euler_top import EulerTop
 from clebsch.models.kirchhoff import KirchhoffBody
-
-try:
-    from clebsch.integrators import _native
-except ImportError:  # pragma: no cover - the source tree without a build
-    _native = None
 
 __all__ = ["METHODS", "SPECS", "MethodSpec", "NonFiniteStateError", "SingularStepError",
            "integrate", "integrate_rigid", "kahan_step", "RIGID_METHODS"]
@@ -222,9 +221,7 @@ def _integrate(system, spec, method, x, h, steps, every, backend, threads):
         out = np.array([[[float(v) for v in s] for s in ref.taylor_reference(terms, xi, times)]
                         for xi in xb]).transpose(1, 0, 2).reshape(nrec, len(xb), system.dim)
     else:
-        native = _native is not None and backend != "numpy"
-        if backend == "native" and _native is None:
-            raise ValueError("backend: the native module integrators._native is not built")
+        native = backend != "numpy"
         if native or spec.kind in ("splitting", "p2"):
             out = _run_six(system, spec, xb, h, steps, every, native, _threads(len(xb), threads))
         else:
@@ -421,7 +418,7 @@ def integrate_rigid(body, x0, R0, r0, h, steps, method, record_every=1, forces=(
 
 def _integrate_rigid(body, spec, x, R, r, F, h, steps, every, backend):
     """``integrate_rigid`` on checked arguments."""
-    native = _native is not None and backend != "numpy"
+    native = backend != "numpy"
     if body.coupled:
         if native:
             K = _native_coeffs(body, spec)

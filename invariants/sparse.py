@@ -20,10 +20,7 @@ from functools import reduce
 import flint
 import numpy as np
 
-try:
-    from clebsch.invariants import _native
-except ImportError:  # pragma: no cover - the source tree without a build
-    _native = None
+from clebsch.invariants import _native  # required: a missing build fails here, loudly
 from clebsch.invariants.poly import crt, rational_reconstruction
 
 #: the first elimination drops the rows that grow longer than these, in turn (fewer
@@ -36,10 +33,7 @@ def kernel(A, primes) -> list[list[flint.fmpq]] | None:
     """A basis of the kernel over Q of the sparse integer matrix ``A`` (scipy, int64), in
     reduced echelon form read from the right (each vector's last non-zero entry is 1, at
     a column where the others vanish) -- the basis the dense echelon form gives. None
-    without the native module, or if the ``primes`` do not lift to a verified kernel
-    (the caller has another way)."""
-    if _native is None:
-        return None
+    if the ``primes`` do not lift to a verified kernel (the caller has another way)."""
     A = A.tocsr()
     csr = (A.indptr.astype(np.int64), A.indices.astype(np.int64), A.data.astype(np.int64))
     n = A.shape[1]

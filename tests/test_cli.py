@@ -24,10 +24,6 @@ def clebsch_command() -> list[str]:
     return [str(script)] if script.exists() else [sys.executable, "-m", "clebsch.app.cli"]
 
 
-def has(command: str) -> bool:
-    return importlib.util.find_spec(cli.SUBCOMMANDS[command]) is not None
-
-
 def files_under(folder: Path) -> list[str]:
     return sorted(str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file())
 
@@ -37,7 +33,7 @@ def test_help_shows_an_example_per_subcommand(capsys):
         cli.main(["--help"])
     assert exc.value.code == 0
     out = capsys.readouterr().out
-    registered = [c for c in cli.SUBCOMMANDS if has(c)]
+    registered = list(cli.SUBCOMMANDS)
     examples = out.split("examples:")[1]
     for command in registered:
         assert f"clebsch {command} " in examples or f"clebsch {command}\n" in examples, command
@@ -169,9 +165,7 @@ CASES = [
 
 
 @pytest.mark.parametrize(("command", "argv", "names"), [
-    pytest.param(c, a, n, id=f"{c} {' '.join(a)}",
-                 marks=pytest.mark.skipif(not has(c), reason=f"{c} is not built"))
-    for c, a, n in CASES])
+    pytest.param(c, a, n, id=f"{c} {' '.join(a)}") for c, a, n in CASES])
 def test_bad_input_is_exit_2_one_line_no_file(command, argv, names, tmp_path, monkeypatch,
                                               capsys):
     inputs = _inputs(tmp_path / "inputs")

@@ -9,8 +9,6 @@ from clebsch import integrators
 from clebsch.integrators import METHODS, SPECS, integrate, reference, structure, tables
 from clebsch.models import ClebschSystem, EulerTop, KirchhoffBody
 
-pytestmark = pytest.mark.skipif(integrators._native is None, reason="native module not built")
-
 CL = ClebschSystem()
 X0 = np.array([0.3, -0.5, 0.8, 0.7, 0.2, -0.4])
 BATCH = np.array([X0, [0.1, 0.2, -0.3, 0.5, -0.6, 0.2], [-0.4, 0.1, 0.2, -0.3, 0.8, 0.5]])

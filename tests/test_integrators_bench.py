@@ -8,8 +8,6 @@ from clebsch import integrators
 from clebsch.app.cli import main
 from clebsch.integrators import METHODS
 
-pytestmark = pytest.mark.skipif(integrators._native is None, reason="native module not built")
-
 
 def test_bench_steppers_section(tmp_path, capsys):
     out = tmp_path / "bench.json"

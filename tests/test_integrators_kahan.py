@@ -4,11 +4,8 @@ Darboux polynomials), the paper's phi_X and phi_Y, the polarised form, singular 
 import numpy as np
 import pytest
 
-from clebsch import integrators
 from clebsch.integrators import integrate, kahan_step, reference
 from clebsch.models import ClebschSystem, EulerTop
-
-pytestmark = pytest.mark.skipif(integrators._native is None, reason="native module not built")
 
 CL = ClebschSystem()
 X0 = np.array([0.3, -0.5, 0.8, 0.7, 0.2, -0.4])

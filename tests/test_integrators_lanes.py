@@ -8,8 +8,6 @@ from clebsch import integrators
 from clebsch.integrators import SPECS, integrate, integrate_rigid, reference, structure
 from clebsch.models import ClebschSystem, KirchhoffBody
 
-pytestmark = pytest.mark.skipif(integrators._native is None, reason="native module not built")
-
 CL = ClebschSystem()
 BODY = KirchhoffBody([0.5, 0.8, 1.3], [2.0, 3.0, 4.5])
 X0 = np.array([0.3, -0.5, 0.8, 0.7, 0.2, -0.4])

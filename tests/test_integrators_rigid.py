@@ -9,8 +9,6 @@ from clebsch import integrators
 from clebsch.integrators import RIGID_METHODS, integrate_rigid
 from clebsch.models import ClebschSystem, KirchhoffBody
 
-pytestmark = pytest.mark.skipif(integrators._native is None, reason="native module not built")
-
 BODY = KirchhoffBody([0.5, 0.8, 1.3], [2.0, 3.0, 4.5])
 X0 = np.array([0.3, -0.5, 0.8, 0.7, 0.2, -0.4])
 R0 = np.array([[0.36, 0.48, -0.8], [-0.8, 0.6, 0.0], [0.48, 0.64, 0.6]])  # a rotation

@@ -99,7 +99,6 @@ def test_order_four_of_every_set(name, system, rational):
     assert abs(np.log(err[0] / err[1]) / np.log(2) - 4) < 0.3, err
 
 
-@pytest.mark.skipif(integrators._native is None, reason="native module not built")
 @pytest.mark.parametrize("rational", [False, True], ids=["trig", "rational"])
 @pytest.mark.parametrize("name", ORDER4)
 def test_native_sequence_matches_reference_for_every_set(name, rational):
@@ -120,7 +119,6 @@ def test_native_sequence_matches_reference_for_every_set(name, rational):
         assert np.max(np.abs(got - x)) / np.max(np.abs(x)) < tol
 
 
-@pytest.mark.skipif(integrators._native is None, reason="native module not built")
 @pytest.mark.parametrize("method", ["splitting4-trig", "p2-splitting4", "splitting-trig",
                                     "splitting4"])
 def test_large_sub_steps_match_reference(method):

@@ -301,7 +301,7 @@ def test_the_dense_fallback_gives_the_same_basis(monkeypatch):
 
     F = pf.load_field("clebsch")
     fast = solver.solve([F.flows["X"], F.flows["Y"]], "bivector", 3)
-    monkeypatch.setattr(sparse, "_native", None)
+    monkeypatch.setattr(sparse, "kernel", lambda A, primes: None)  # as when no lift verifies
     dense = solver.solve([F.flows["X"], F.flows["Y"]], "bivector", 3)
     assert fast.dimension == dense.dimension == 10
     assert all(a == b for a, b in zip(fast.basis, dense.basis))

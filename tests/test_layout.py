@@ -63,3 +63,20 @@ def test_a_users_own_packages_of_the_same_names_are_theirs(tmp_path):
     first, second = proc.stdout.splitlines()
     assert first == ("user models user plugin user integrators user invariants user app")
     assert second == "clebsch.models.clebsch clebsch.kirchhoff"
+
+
+@pytest.mark.parametrize("module", ["clebsch.integrators", "clebsch.invariants.sparse",
+                                    "clebsch.plugin"])
+def test_a_missing_native_module_fails_the_import_loudly(module):
+    """Without its compiled part a package refuses to import, instead of running slower
+    code or letting tests skip."""
+    code = ("import importlib.abc, sys\n"
+            "class Missing(importlib.abc.MetaPathFinder):\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name.rsplit('.', 1)[-1] in ('_native', '_kirchhoff'):\n"
+            "            raise ImportError(f'{name} is not built')\n"
+            "sys.meta_path.insert(0, Missing())\n"
+            f"import {module}\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode != 0
+    assert "ImportError" in proc.stderr and "is not built" in proc.stderr
