@@ -87,13 +87,6 @@ class FluidBody:
         """A lone free body: a free joint, no parent that moves, nothing else in its chain."""
         return len(self.dofs) == 6 and self.joint_type == mujoco.mjtJoint.mjJNT_FREE
 
-    @property
-    def diagonal(self) -> bool:
-        """Body and fluid have a diagonal mass matrix in E (Kirchhoff's diagonal case:
-        centre of mass at the centre, principal axes along the ellipsoid's)."""
-        t = self.total
-        return bool(np.all(t == np.diag(np.diag(t))))
-
 
 def plugin_instances(model: mujoco.MjModel) -> list[int]:
     slot = _kirchhoff.plugin_slot()
