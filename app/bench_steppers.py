@@ -430,6 +430,12 @@ def _ratio(t) -> list[str]:
     return lines
 
 
+def _span_lines(title, rows, span, traj) -> list[str]:
+    """One span's table: drifts, the ratio to RK4, the crossovers and the Pareto front."""
+    return [title, *_drift_rows(rows, traj=traj), *_ratio(span), *_crossings(span),
+            _front(span)]
+
+
 def table(result) -> str:
     lines = ["steppers: one trajectory (steps/s) and a batch (trajectory-steps/s), h = 0.01",
              f"  {'method':<15}{'steps/s':>12}{'batch steps/s':>16}{'batch':>8}"]
@@ -445,19 +451,12 @@ def table(result) -> str:
             lines.append(f"  rigid {body:<9}{m:<15}{r['auto']:>12.3g}{r['numpy']:>12.3g}"
                          f"   x{r['speedup']:.3g}")
     t = result.get("steppers_targets", {})
-    lines.append(f"work-precision (Clebsch system, T = {t.get('T', 0):g}; error against the "
-                 "mpmath reference; max relative drift)")
-    lines += _drift_rows(result["work_precision"], traj=True)
-    lines += _ratio(t)
-    lines += _crossings(t)
-    lines.append(_front(t))
+    lines += _span_lines(f"work-precision (Clebsch system, T = {t.get('T', 0):g}; error "
+                         "against the mpmath reference; max relative drift)",
+                         result["work_precision"], t, traj=True)
     for span in t.get("long_spans", []):
-        lines.append(f"long span T = {span['T']:g} (Clebsch system; max relative drift, "
-                     "one run each)")
-        lines += _drift_rows(span["rows"], traj=False)
-        lines += _ratio(span)
-        lines += _crossings(span)
-        lines.append(_front(span))
+        lines += _span_lines(f"long span T = {span['T']:g} (Clebsch system; max relative "
+                             "drift, one run each)", span["rows"], span, traj=False)
     lines += _side_table(t.get("side_by_side"))
     rows = t.get("order4_compositions")
     if rows:
