@@ -274,16 +274,28 @@ def test_stages_run_again_add_the_fluid_once(stage):
     np.testing.assert_array_equal(d.M, M)
 
 
-def test_finite_difference_derivatives_match_a_smaller_step():
+def test_finite_difference_derivatives_equal_whole_steps():
+    """mjd_transitionFD skips the position stage for velocity perturbations (the fluid is
+    added to a matrix already built): its velocity columns equal differences of whole
+    mj_step calls, which run every stage."""
     m, d = thruster_hull()
     m.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER  # what mjd_transitionFD takes
     mujoco.mj_forward(m, d)
-    n = 2 * m.nv
-    A = {eps: np.zeros((n, n)) for eps in (1e-6, 1e-7)}
-    for eps, a in A.items():
-        mujoco.mjd_transitionFD(m, d, eps, True, a, None, None, None)
-    # the fluid's inertia is in both (a twice-added fluid would differ at O(1))
-    assert np.max(np.abs(A[1e-6] - A[1e-7])) <= 1e-5 * np.max(np.abs(A[1e-6]))
+    nv, eps = m.nv, 1e-6
+    A = np.zeros((2 * nv, 2 * nv))
+    mujoco.mjd_transitionFD(m, d, eps, True, A, None, None, None)
+    whole = np.zeros((nv, nv))
+    for k in range(nv):
+        after = []
+        for sign in (1, -1):
+            e = mujoco.MjData(m)
+            e.qpos[:], e.qvel[:], e.ctrl[:] = d.qpos, d.qvel, d.ctrl
+            e.xfrc_applied[:], e.qfrc_applied[:] = d.xfrc_applied, d.qfrc_applied
+            e.qvel[k] += sign * eps
+            mujoco.mj_step(m, e)
+            after.append(e.qvel.copy())
+        whole[:, k] = (after[0] - after[1]) / (2 * eps)
+    np.testing.assert_allclose(A[nv:, nv:], whole, rtol=0, atol=1e-6 * np.abs(whole).max())
 
 
 def test_ready_thruster_hull_thrusts_body_and_fluid():
